@@ -1,0 +1,58 @@
+"""The ``icl`` command: one subcommand per job, each implemented by a module's ``main(argv)``.
+
+Subcommand modules are imported only when run, so ``icl --help`` stays fast and a job that
+does not need torch or rclpy never imports them.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Callable, Sequence
+
+#: subcommand -> (module:function, one-line description)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("icl_sim_node.sim_node:main", "run the PyBullet kitchen simulation node"),
+    "instruction": ("icl_instruction_node.instruction_node:main", "run the instruction (plan) node"),
+    "policy": ("icl_policy_node.policy_node:main", "run the MDQN policy node"),
+    "train": ("icl_policy_node.train_cli:main", "train the MDQN with the incremental curriculum"),
+    "evaluate": ("icl_policy_node.evaluate:main", "evaluate a checkpoint greedily (success, SPL)"),
+    "pretrain-encoder": ("icl_policy_node.pretrain:main", "pretrain the 'sim' visual encoder"),
+    "parse": ("icl_instruction_node.parse_cli:main", "print the plan of an instruction (no ROS)"),
+    "instruct": ("icl_bringup.instruct:main", "publish an instruction and print the plan that comes back"),
+    "record": ("icl_bringup.recorder:main", "record topics to an MCAP file"),
+    "replay": ("icl_bringup.replay:main", "republish an MCAP recording with its timing"),
+    "demo": ("icl_bringup.demo:main", "run the whole graph on the paper's example instruction"),
+    "experiments": ("icl_policy_node.experiments:main", "run the paper's experiments (baseline, rewards, sensitivity)"),
+    "bench": ("icl_bringup.bench:main", "run a benchmark from bench/ and write its JSON"),
+}
+
+
+def _resolve(target: str) -> Callable[[Sequence[str] | None], int | None]:
+    module_name, function_name = target.split(":")
+    return getattr(importlib.import_module(module_name), function_name)
+
+
+def _usage() -> str:
+    width = max(len(name) for name in SUBCOMMANDS)
+    lines = ["usage: icl <command> [args...]", "", "commands:"]
+    lines += [f"  {name:<{width}}  {description}" for name, (_, description) in SUBCOMMANDS.items()]
+    lines += ["", "Run 'icl <command> --help' for a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch ``icl <command> args...`` to the command's module."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in SUBCOMMANDS:
+        print(f"icl: unknown command {name!r}; choose one of: {', '.join(SUBCOMMANDS)}", file=sys.stderr)
+        return 2
+    result = _resolve(SUBCOMMANDS[name][0])(rest)
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

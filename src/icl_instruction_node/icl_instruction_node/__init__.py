@@ -1,0 +1,1 @@
+"""Instruction parser, curriculum stages, tokeniser and the instruction node."""

@@ -1,0 +1,102 @@
+"""Helpers shared by every icl-ros node: config from declared parameters, QoS profiles, spinning.
+
+Each process has one frozen config dataclass. Its field defaults are the ROS parameters'
+defaults: :func:`declare_config` declares one parameter per field, reads the values back (from
+``-p name:=value`` or ``--params-file``) into a new instance and logs the whole config once.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+from typing import Callable, Sequence, TypeVar
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+ConfigT = TypeVar("ConfigT")
+
+#: The last message stays available to subscribers that join later (plans, status).
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: Commands (Twist) and events: reliable, a short queue, nothing replayed to late joiners.
+COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: Camera frames: reliable (one frame per primitive in discrete mode, none may be lost), shallow.
+SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+
+def _parameter_value(value: object) -> object:
+    """ROS parameters have no tuple or None type: tuples become lists, None becomes ''."""
+    if isinstance(value, tuple):
+        return list(value)
+    if value is None:
+        return ""
+    return value
+
+
+def declare_config(node: Node, config_class: type[ConfigT]) -> ConfigT:
+    """Declare one parameter per field of ``config_class`` and return the config they give."""
+    if not dataclasses.is_dataclass(config_class):
+        raise TypeError(f"{config_class!r} is not a dataclass")
+    defaults = config_class()
+    values = {}
+    for field in dataclasses.fields(config_class):
+        default = getattr(defaults, field.name)
+        declared = node.declare_parameter(field.name, _parameter_value(default)).value
+        if isinstance(default, tuple):
+            declared = tuple(declared)
+        elif default is None and declared == "":
+            declared = None
+        values[field.name] = declared
+    config = config_class(**values)
+    node.get_logger().info(f"config: {json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)}")
+    return config
+
+
+def spin_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """Init rclpy, build the node, spin until SIGINT/SIGTERM, then shut down cleanly.
+
+    If the node has an ``on_shutdown()`` method (e.g. to publish a zero Twist) it is called
+    before the node is destroyed, while the context is still valid.
+    """
+    rclpy.init(args=list(args) if args is not None else None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = make_node()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    stop = {"requested": False}
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop["requested"] = True
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        while rclpy.ok() and not stop["requested"]:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        on_shutdown = getattr(node, "on_shutdown", None)
+        if callable(on_shutdown) and rclpy.ok():
+            on_shutdown()
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0

@@ -1,0 +1,1 @@
+"""Multimodal DQN, incremental curriculum trainer, policy node and ROS-aware trainer."""

@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>icl_policy_node</name>
+  <version>0.1.0</version>
+  <description>Multimodal DQN, incremental curriculum trainer, policy node and ROS-aware trainer.</description>
+  <maintainer email="maintainers@icl-ros.invalid">icl-ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>icl_instruction_node</exec_depend>
+  <exec_depend>icl_sim_node</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

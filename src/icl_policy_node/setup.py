@@ -1,0 +1,29 @@
+"""ament_python package icl_policy_node (also pip-installable)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "icl_policy_node"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
+    ],
+    package_data={PACKAGE: ["data/*"]},
+    include_package_data=True,
+    zip_safe=True,
+    description="Multimodal DQN, incremental curriculum trainer, policy node and ROS-aware trainer.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "policy_node = icl_policy_node.policy_node:main",
+            "trainer = icl_policy_node.trainer_node:main",
+        ],
+    },
+)

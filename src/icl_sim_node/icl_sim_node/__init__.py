@@ -1,0 +1,1 @@
+"""PyBullet kitchen world, tasks, oracle, gymnasium env and the simulation node."""
