@@ -1,0 +1,146 @@
+"""Helpers for multi-process tests on real rclpy and Fast DDS.
+
+Each test gets its own ROS domain (``ros_domain`` fixture in conftest.py), discovery stays on
+localhost, every node runs in its own process (:class:`NodeProcess`) and is stopped on exit even
+when the test fails, and waiting is always "until a condition holds, or a timeout" — never a
+fixed sleep.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+VENV_BIN = Path(sys.executable).parent
+_domain_ids = itertools.count(1 + os.getpid() % 40)
+
+
+def next_domain_id() -> int:
+    """A ROS domain id that no other test in this run uses (1..100)."""
+    return 1 + (next(_domain_ids) - 1) % 100
+
+
+def ros_environment(domain_id: int) -> dict[str, str]:
+    """The environment for a node process on ``domain_id``, discovery limited to localhost."""
+    env = dict(os.environ)
+    env.update(
+        ROS_DOMAIN_ID=str(domain_id),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
+        PYTHONUNBUFFERED="1",
+    )
+    return env
+
+
+class NodeProcess:
+    """A node started as its own process; a context manager that always stops it.
+
+    ``command`` is a console script in the venv (e.g. ``"sim_node"``) or a full argv list.
+    Output goes to a log file, shown by :meth:`log` (and printed when the test fails).
+    """
+
+    def __init__(self, command: str | Sequence[str], domain_id: int, args: Sequence[str] = (), cwd: Path | None = None):
+        argv = [str(VENV_BIN / command)] if isinstance(command, str) else list(command)
+        self.argv = argv + list(args)
+        self.domain_id = domain_id
+        self.cwd = cwd
+        self._log_file = tempfile.NamedTemporaryFile("w+", prefix="node-", suffix=".log", delete=False)
+        self.process: subprocess.Popen | None = None
+
+    def start(self) -> "NodeProcess":
+        """Start the process (in its own process group)."""
+        self.process = subprocess.Popen(
+            self.argv,
+            env=ros_environment(self.domain_id),
+            stdout=self._log_file,
+            stderr=subprocess.STDOUT,
+            cwd=self.cwd,
+            start_new_session=True,
+        )
+        return self
+
+    def alive(self) -> bool:
+        """True while the process runs."""
+        return self.process is not None and self.process.poll() is None
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
+        """Send ``sig``, wait, escalate to SIGTERM then SIGKILL; return the exit code."""
+        if self.process is None:
+            return None
+        for signum, wait in ((sig, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if self.process.poll() is not None:
+                break
+            try:
+                os.killpg(self.process.pid, signum)
+            except ProcessLookupError:
+                break
+            try:
+                self.process.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.process.poll()
+
+    def log(self) -> str:
+        """Everything the process printed so far."""
+        self._log_file.flush()
+        return Path(self._log_file.name).read_text(errors="replace")
+
+    def __enter__(self) -> "NodeProcess":
+        return self.start()
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+        if exc_info[0] is not None:
+            print(f"--- log of {' '.join(self.argv)} ---\n{self.log()}", file=sys.stderr)
+
+
+class TestClient:
+    """An rclpy node in the test process, on its own context and domain."""
+
+    __test__ = False  # not a pytest test class
+
+    def __init__(self, domain_id: int, name: str = "test_client"):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str = "condition") -> None:
+        """Spin until ``condition()`` is true; fail with ``what`` after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin for a while (only to let messages that may arrive arrive; never to wait for one)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, request, timeout: float = 10.0):
+        """Call a service once it is available and return its response."""
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available after {timeout:.0f} s")
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f"response of {client.srv_name}")
+        return future.result()
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
