@@ -1,0 +1,152 @@
+"""``icl instruct "<instruction>"``: publish an instruction and print the plan that comes back.
+
+Waits (spinning, no sleeps) until an instruction node is matched on ``/instruction`` and on its
+two reply topics, publishes once, then waits for the plan whose ``text`` is this instruction or
+the error about it. Exit codes: 0 plan printed, 1 the node rejected the instruction (message on
+stderr), 2 bad arguments, 3 no instruction node answered within ``--timeout`` seconds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from icl_instruction_node.instruction_node import InstructionNodeConfig
+from icl_instruction_node.parse_cli import add_output_options, format_plan
+from icl_instruction_node.plan import InstructionError, Plan
+from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+
+EXIT_REJECTED = 1
+EXIT_NO_ANSWER = 3
+
+
+@dataclass
+class Reply:
+    """What came back for our instruction: a plan or an error message."""
+
+    plan: Plan | None = None
+    error: str | None = None
+
+
+def _positive_seconds(value: str) -> float:
+    """argparse type of ``--timeout``: a positive number of seconds."""
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = float("nan")
+    if not seconds > 0:
+        raise argparse.ArgumentTypeError(f"timeout must be a positive number of seconds, got {value!r}")
+    return seconds
+
+
+def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    topics = InstructionNodeConfig()
+    parser = argparse.ArgumentParser(
+        prog="icl instruct", description="Publish an instruction and print the plan the instruction node returns."
+    )
+    parser.add_argument("instruction", help="the instruction text (quote it)")
+    parser.add_argument("--timeout", type=_positive_seconds, default=10.0, help="seconds to wait in all (default 10)")
+    parser.add_argument("--instruction-topic", default=topics.instruction_topic)
+    parser.add_argument("--stages-topic", default=topics.stages_topic)
+    parser.add_argument("--error-topic", default=topics.error_topic)
+    add_output_options(parser)
+    return parser.parse_args(argv)
+
+
+class InstructClient:
+    """A short-lived node that sends one instruction and collects the reply about it."""
+
+    def __init__(self, args: argparse.Namespace, context: Context):
+        self.instruction = args.instruction
+        self.reply = Reply()
+        self.node = Node(f"icl_instruct_{os.getpid()}", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.publisher = self.node.create_publisher(String, args.instruction_topic, COMMAND_QOS)
+        self.plans = self.node.create_subscription(String, args.stages_topic, self._on_plan, LATCHED_QOS)
+        self.errors = self.node.create_subscription(String, args.error_topic, self._on_error, LATCHED_QOS)
+
+    def _on_plan(self, message: String) -> None:
+        try:
+            plan = Plan.from_json(message.data)
+        except InstructionError:
+            return
+        if plan.text == self.instruction.strip():
+            self.reply.plan = plan
+
+    def _on_error(self, message: String) -> None:
+        try:
+            data = json.loads(message.data)
+        except json.JSONDecodeError:
+            return
+        if isinstance(data, dict) and data.get("text") == self.instruction:
+            self.reply.error = str(data.get("error"))
+
+    def connected(self) -> bool:
+        """True once an instruction node is matched on the request and both reply topics."""
+        return (
+            self.publisher.get_subscription_count() > 0
+            and self.plans.get_publisher_count() > 0
+            and self.errors.get_publisher_count() > 0
+        )
+
+    def answered(self) -> bool:
+        """True once the plan of, or the error about, our instruction has arrived."""
+        return self.reply.plan is not None or self.reply.error is not None
+
+    def spin_until(self, condition: Callable[[], bool], deadline: float) -> bool:
+        """Spin until ``condition()`` holds (True) or ``deadline`` (time.monotonic) passes (False)."""
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def close(self) -> None:
+        """Destroy the node."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Send the instruction, print the plan (stdout) or the error (stderr)."""
+    args = _parse_args(argv)
+    deadline = time.monotonic() + args.timeout
+    context = Context()
+    rclpy.init(args=[], context=context)
+    client = InstructClient(args, context)
+    try:
+        if not client.spin_until(client.connected, deadline):
+            print(
+                f"error: no instruction node on {args.instruction_topic} / {args.stages_topic} / {args.error_topic} "
+                f"after {args.timeout:g} s; start one with 'icl instruction' "
+                f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})",
+                file=sys.stderr,
+            )
+            return EXIT_NO_ANSWER
+        client.publisher.publish(String(data=args.instruction))
+        if not client.spin_until(client.answered, deadline):
+            print(f"error: the instruction node did not answer within {args.timeout:g} s", file=sys.stderr)
+            return EXIT_NO_ANSWER
+    finally:
+        client.close()
+        rclpy.try_shutdown(context=context)
+    if client.reply.plan is None:
+        print(f"error: {client.reply.error}", file=sys.stderr)
+        return EXIT_REJECTED
+    print(format_plan(client.reply.plan, args.stages))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

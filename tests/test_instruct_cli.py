@@ -1,0 +1,53 @@
+"""``icl instruct`` as a subprocess against an instruction node on the test's ROS domain."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from icl_instruction_node.parser import parse_instruction
+from icl_instruction_node.plan import Plan
+from ros_harness import NodeProcess, ros_environment
+
+pytestmark = pytest.mark.ros
+
+ICL = str(Path(sys.executable).parent / "icl")
+PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
+
+
+def instruct(domain_id: int, *args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``icl instruct args...`` on ``domain_id``."""
+    return subprocess.run(
+        [ICL, "instruct", *args], env=ros_environment(domain_id), capture_output=True, text=True, timeout=60
+    )
+
+
+def test_prints_the_plan_of_the_paper_example_and_errors(ros_domain: int) -> None:
+    with NodeProcess("instruction_node", ros_domain) as node:
+        result = instruct(ros_domain, PAPER_EXAMPLE)
+        assert result.returncode == 0, result.stderr + node.log()
+        assert Plan.from_json(result.stdout) == parse_instruction(PAPER_EXAMPLE)
+
+        stages = instruct(ros_domain, "find the apple, take it", "--stages")
+        assert stages.returncode == 0, stages.stderr
+        assert stages.stdout.splitlines() == ["find the apple", "find the apple, take it"]
+
+        rejected = instruct(ros_domain, "find the pot, turn it on")
+        assert rejected.returncode == 1
+        assert rejected.stdout == ""
+        assert rejected.stderr.startswith("error: unsupported object 'pot'")
+
+
+def test_no_instruction_node_is_a_clear_error(ros_domain: int) -> None:
+    result = instruct(ros_domain, "find the bread", "--timeout", "1")
+    assert result.returncode == 3
+    assert "no instruction node on /instruction" in result.stderr and "after 1 s" in result.stderr
+
+
+@pytest.mark.parametrize("timeout", ["0", "-1", "soon"])
+def test_bad_timeout_is_a_usage_error(ros_domain: int, timeout: str) -> None:
+    result = instruct(ros_domain, "find the bread", "--timeout", timeout)
+    assert result.returncode == 2
+    assert f"timeout must be a positive number of seconds, got {timeout!r}" in result.stderr

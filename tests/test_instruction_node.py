@@ -1,0 +1,87 @@
+"""The instruction node in its own process, on real rclpy: latched plans, errors, parameters."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from std_msgs.msg import String
+
+from icl_instruction_node.parser import parse_instruction
+from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+from ros_harness import NodeProcess, TestClient
+
+pytestmark = pytest.mark.ros
+
+PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
+TIMEOUT = 30.0
+BAD_INPUTS = {
+    "": "empty instruction",
+    "   \t ": "empty instruction",
+    "find the bread " * 80: "instruction too long: 1200 characters",
+    "the bread and the fridge": "has no verb",
+    "take it": "'it' in clause 'take it' refers to nothing",
+    "find the br\u00e9ad": "unsupported character '\\xe9'",
+    "find the bread \U0001f35e": "unsupported character '\\U0001f35e'",
+    '{"text": "find the bread"}': "looks like JSON",
+    "wash it": "unsupported verb 'wash'",
+}
+
+
+class Topics:
+    """The test's end of the node's three topics, collecting what arrives."""
+
+    def __init__(self, client: TestClient, prefix: str = "/instruction"):
+        self.client = client
+        self.plans: list[dict] = []
+        self.errors: list[dict] = []
+        self.publisher = client.node.create_publisher(String, prefix, COMMAND_QOS)
+        self.collect(f"{prefix}/error", self.errors)
+        self.collect(f"{prefix}/stages", self.plans)
+
+    def collect(self, topic: str, into: list[dict]) -> None:
+        """Append the JSON messages of ``topic`` (including the latched one) to ``into``."""
+        self.client.node.create_subscription(String, topic, lambda m: into.append(json.loads(m.data)), LATCHED_QOS)
+
+    def send(self, text: str) -> None:
+        """Publish ``text`` once the node subscribes to it."""
+        self.client.spin_until(lambda: self.publisher.get_subscription_count() > 0, TIMEOUT, "the node's subscription")
+        self.publisher.publish(String(data=text))
+
+
+def test_plan_is_latched_and_bad_input_gives_errors(ros_domain: int, ros_client: TestClient) -> None:
+    with NodeProcess("instruction_node", ros_domain) as node:
+        topics = Topics(ros_client)
+        topics.send(PAPER_EXAMPLE)
+        ros_client.spin_until(lambda: topics.plans, TIMEOUT, "the plan")
+        assert topics.plans[-1] == parse_instruction(PAPER_EXAMPLE).to_dict()
+
+        for text, message in BAD_INPUTS.items():
+            topics.send(text)
+            ros_client.spin_until(lambda: any(e["text"] == text for e in topics.errors), TIMEOUT, f"error for {text!r}")
+            error = next(e for e in topics.errors if e["text"] == text)
+            assert message in error["error"]
+            assert node.alive()
+        assert len(topics.plans) == 1  # nothing on /instruction/stages for bad input
+
+        late: list[dict] = []  # a subscriber that joins after everything gets the last good plan
+        topics.collect("/instruction/stages", late)
+        ros_client.spin_until(lambda: late, TIMEOUT, "the latched plan")
+        assert late == [parse_instruction(PAPER_EXAMPLE).to_dict()]
+
+        topics.send("find the mug, take it")  # still answers after bad input
+        ros_client.spin_until(lambda: len(topics.plans) == 2, TIMEOUT, "the second plan")
+        assert topics.plans[-1]["stages"] == ["find the mug", "find the mug, take it"]
+        assert "config:" in node.log() and "rejected" in node.log()
+
+
+def test_topics_are_parameters(ros_domain: int, ros_client: TestClient) -> None:
+    args = ["--ros-args", "-p", "instruction_topic:=/robot", "-p", "stages_topic:=/robot/stages"]
+    args += ["-p", "error_topic:=/robot/error"]
+    with NodeProcess("instruction_node", ros_domain, args):
+        topics = Topics(ros_client, prefix="/robot")
+        topics.send("go to the sink")
+        ros_client.spin_until(lambda: topics.plans, TIMEOUT, "the plan on /robot/stages")
+        assert topics.plans[0]["subtasks"] == [{"verb": "goto", "object": "sink", "receptacle": None, "relation": None}]
+        topics.send("slice it")
+        ros_client.spin_until(lambda: topics.errors, TIMEOUT, "the error on /robot/error")
+        assert "unsupported verb 'slice'" in topics.errors[0]["error"]

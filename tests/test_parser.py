@@ -1,0 +1,224 @@
+"""The parser on the paper's tables, its semantics and its error cases."""
+from __future__ import annotations
+
+import pytest
+
+from icl_instruction_node.catalogue import ALL_OBJECTS, PICKABLE
+from icl_instruction_node.parser import MAX_LENGTH, parse_instruction
+from icl_instruction_node.plan import InstructionError, Plan, Subtask
+
+PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
+TABLE_II = (
+    "Find the bread",
+    "Find the bread, take it",
+    "Find the bread, take it, go to the fridge",
+    "Find the bread, take it, go to the fridge, and place the bread inside",
+)
+
+
+def test_table_ii_stages_exactly() -> None:
+    plan = parse_instruction(PAPER_EXAMPLE)
+    assert plan.stages == TABLE_II
+    assert plan.text == PAPER_EXAMPLE
+    assert plan.subtasks == (
+        Subtask("find", "bread"),
+        Subtask("pick", "bread"),
+        Subtask("goto", "fridge"),
+        Subtask("place", "bread", "fridge", "in"),
+    )
+
+
+def test_table_ii_without_final_period_and_lower_case() -> None:
+    assert parse_instruction(TABLE_II[-1]).stages == TABLE_II
+    assert parse_instruction(PAPER_EXAMPLE.lower()).stages == tuple(s.lower() for s in TABLE_II)
+
+
+def test_each_stage_text_parses_to_the_stage_plan() -> None:
+    plan = parse_instruction(PAPER_EXAMPLE)
+    for k, stage_text in enumerate(plan.stages):
+        assert parse_instruction(stage_text).subtasks == plan.stage(k).subtasks
+
+
+def test_plan_survives_json() -> None:
+    plan = parse_instruction(PAPER_EXAMPLE)
+    assert Plan.from_json(plan.to_json()) == plan
+
+
+# Table I: the two the world can do, and the first unsupported part of each of the others.
+TABLE_I_PLANS = {
+    PAPER_EXAMPLE: (
+        Subtask("find", "bread"),
+        Subtask("pick", "bread"),
+        Subtask("goto", "fridge"),
+        Subtask("place", "bread", "fridge", "in"),
+    ),
+    "Search for the apple, grab it, move to the table, and put the apple on the plate.": (
+        Subtask("find", "apple"),
+        Subtask("pick", "apple"),
+        Subtask("goto", "table"),
+        Subtask("place", "apple", "plate", "on"),
+    ),
+}
+TABLE_I_ERRORS = {
+    "Identify the stove, turn it on, go to the pot, and pour water into it.": (
+        "unsupported verb 'turn' in clause 'turn it on'"
+    ),
+    "Search for the cup, take it, go to the sink, and fill the cup with water.": (
+        "unsupported verb 'fill' in clause 'fill the cup with water'"
+    ),
+    "Spot the refrigerator, open it, find the milk carton, and take it out.": (
+        "unsupported verb 'open' in clause 'open it'"
+    ),
+    "Locate the cereal box, pick it up, then find the bowl and pour cereal into it.": (
+        "unsupported object 'cereal box' in clause 'Locate the cereal box'"
+    ),
+    "Identify the fruit bowl, pick an apple, wash it in the sink, and place it on the cutting board.": (
+        "unsupported object 'fruit bowl' in clause 'Identify the fruit bowl'"
+    ),
+    "Spot the coffee machine, turn it on, find a mug, and place it under the coffee dispenser.": (
+        "unsupported object 'coffee machine' in clause 'Spot the coffee machine'"
+    ),
+}
+
+
+@pytest.mark.parametrize("text", TABLE_I_PLANS)
+def test_table_i_runnable(text: str) -> None:
+    assert parse_instruction(text).subtasks == TABLE_I_PLANS[text]
+
+
+@pytest.mark.parametrize("text", TABLE_I_ERRORS)
+def test_table_i_unsupported(text: str) -> None:
+    with pytest.raises(InstructionError) as raised:
+        parse_instruction(text)
+    assert str(raised.value).startswith(TABLE_I_ERRORS[text])
+    assert "supported:" in str(raised.value)
+
+
+@pytest.mark.parametrize(
+    ("clause", "named"),
+    [
+        ("wash it", "unsupported verb 'wash'"),
+        ("slice it", "unsupported verb 'slice'"),
+        ("turn it on", "unsupported verb 'turn'"),
+        ("pour water into it", "unsupported verb 'pour'"),
+        ("take it out", "unexpected words 'out'"),
+        ("place it on the cutting board", "unsupported object 'cutting board'"),
+        ("place it under the sink", "unsupported relation 'under'"),
+        ("place it in front of the sink", "unsupported relation 'in front of'"),
+    ],
+)
+def test_table_i_parts_after_a_valid_start(clause: str, named: str) -> None:
+    with pytest.raises(InstructionError, match=named):
+        parse_instruction(f"find the apple, pick it up, {clause}")
+
+
+@pytest.mark.parametrize(
+    ("phrase", "name"),
+    [
+        ("the pot", "pot"),
+        ("the milk carton", "milk carton"),
+        ("a carton of milk", "milk carton"),
+        ("the cereal box", "cereal box"),
+        ("the fruit bowl", "fruit bowl"),
+        ("the cutting board", "cutting board"),
+        ("the coffee machine", "coffee machine"),
+        ("the coffee dispenser", "coffee dispenser"),
+        ("water", "water"),
+        ("the pots", "pot"),
+        ("the banana", "banana"),
+        ("the red apple", "red apple"),
+    ],
+)
+def test_objects_the_world_lacks(phrase: str, name: str) -> None:
+    with pytest.raises(InstructionError) as raised:
+        parse_instruction(f"go to {phrase}")
+    message = str(raised.value)
+    assert f"unsupported object {name!r}" in message
+    assert all(obj in message for obj in ALL_OBJECTS)
+
+
+def test_it_is_the_last_named_object_for_pick() -> None:
+    assert parse_instruction("find the mug, go to the sink, find the cup, take it").subtasks[-1] == Subtask("pick", "cup")
+
+
+def test_pick_of_a_receptacle_names_it() -> None:
+    with pytest.raises(InstructionError, match="cannot pick up 'fridge'") as raised:
+        parse_instruction("find the fridge, take it")
+    assert all(obj in str(raised.value) for obj in PICKABLE)
+
+
+def test_place_it_means_the_object_in_hand() -> None:
+    plan = parse_instruction("find the bread, take it, go to the fridge, and place it inside")
+    assert plan.subtasks[-1] == Subtask("place", "bread", "fridge", "in")
+
+
+def test_place_without_relation_word_uses_the_catalogue() -> None:
+    assert parse_instruction("take the cup, go to the sink, put it").subtasks[-1] == Subtask("place", "cup", "sink", "on")
+    assert parse_instruction("take the cup, find the fridge, put it").subtasks[-1] == Subtask(
+        "place", "cup", "fridge", "in"
+    )
+
+
+def test_place_uses_last_receptacle_target_not_last_target() -> None:
+    plan = parse_instruction("go to the table, find the apple, take it, place it on")
+    assert plan.subtasks[-1] == Subtask("place", "apple", "table", "on")
+
+
+def test_relation_comes_from_the_word() -> None:
+    assert parse_instruction("take the cup, put it in the sink").subtasks[-1].relation == "in"
+    assert parse_instruction("take the cup, put it onto the shelf").subtasks[-1].relation == "on"
+
+
+def test_bring_it_to_is_goto() -> None:
+    plan = parse_instruction("grab the kettle, bring it to the sink")
+    assert plan.subtasks == (Subtask("pick", "kettle"), Subtask("goto", "sink"))
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", "empty instruction"),
+        ("   \t\n ", "empty instruction"),
+        ("find the bread " * 100, f"instruction too long: 1500 characters; the limit is {MAX_LENGTH}"),
+        ("the bread", "clause 'the bread' has no verb"),
+        ("bread, fridge", "clause 'bread' has no verb"),
+        ("and then, .", "has no steps"),
+        ("take it", "'it' in clause 'take it' refers to nothing"),
+        ("go to them", "'them' in clause 'go to them' refers to nothing"),
+        ("find the br\u00e9ad", "unsupported character '\\xe9' (U+00E9) at position 11"),
+        ("find the bread \U0001f35e", "unsupported character '\\U0001f35e' (U+1F35E)"),
+        ('{"text": "find the bread"}', "looks like JSON (starts with '{')"),
+        ('["find the bread"]', "looks like JSON (starts with '[')"),
+        ("find the bread: now", "unsupported character ':' at position 14"),
+        ("put the apple on the plate", "cannot place 'apple' in clause 'put the apple on the plate': it is not in hand"),
+        ("take the apple, take the bread", "cannot pick up 'bread' in clause 'take the bread' while holding 'apple'"),
+        ("take the apple, place it", "no receptacle named in clause 'place it'"),
+        ("take the apple, put it on the mug", "cannot place anything in or on 'mug'"),
+        ("find the apple in the fridge", "unexpected words 'in the fridge'"),
+        ("find", "no object named in clause 'find'"),
+        ("find the apple, bring it to the sink", "cannot bring 'apple' in clause 'bring it to the sink': it is not"),
+        ("grab the cup, bring it", "no destination in clause 'bring it'"),
+        ("search the fridge", "unsupported verb 'search'"),
+    ],
+)
+def test_bad_input_is_a_clear_error(text: str, message: str) -> None:
+    with pytest.raises(InstructionError) as raised:
+        parse_instruction(text)
+    assert message in str(raised.value)
+
+
+@pytest.mark.parametrize("value", [None, 42, b"find the bread", ["find the bread"]])
+def test_non_text_is_an_instruction_error(value: object) -> None:
+    with pytest.raises(InstructionError, match="an instruction must be text"):
+        parse_instruction(value)  # type: ignore[arg-type]
+
+
+def test_longest_allowed_instruction_parses() -> None:
+    text = "find the bread".ljust(MAX_LENGTH, " ")
+    assert parse_instruction(text).subtasks == (Subtask("find", "bread"),)
+
+
+def test_error_messages_are_ascii_even_for_non_ascii_input() -> None:
+    with pytest.raises(InstructionError) as raised:
+        parse_instruction("find the \ud800 apple")
+    assert str(raised.value).isascii()

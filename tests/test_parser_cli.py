@@ -1,0 +1,45 @@
+"""``icl parse``: the plan as JSON or stage lines, exit code 1 and stderr on an error."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from icl_instruction_node.parse_cli import main
+from icl_instruction_node.plan import Plan, Subtask
+
+PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
+
+
+def test_prints_the_plan_as_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([PAPER_EXAMPLE]) == 0
+    plan = Plan.from_json(capsys.readouterr().out)
+    assert [s.verb for s in plan.subtasks] == ["find", "pick", "goto", "place"]
+
+
+def test_stages_one_per_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([PAPER_EXAMPLE, "--stages"]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "Find the bread",
+        "Find the bread, take it",
+        "Find the bread, take it, go to the fridge",
+        "Find the bread, take it, go to the fridge, and place the bread inside",
+    ]
+
+
+def test_unparsable_exits_1_with_the_message_on_stderr(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["slice it"]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("error: unsupported verb 'slice'")
+
+
+def test_icl_parse_runs_from_the_dispatcher() -> None:
+    icl = Path(sys.executable).parent / "icl"
+    result = subprocess.run([str(icl), "parse", "find", "the", "mug"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert Plan.from_json(result.stdout).subtasks == (Subtask("find", "mug"),)
+    failed = subprocess.run([str(icl), "parse", "go to the pot"], capture_output=True, text=True, timeout=60)
+    assert failed.returncode == 1 and "unsupported object 'pot'" in failed.stderr
