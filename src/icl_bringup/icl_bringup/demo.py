@@ -1,0 +1,51 @@
+"""``icl demo``: the oracle carries out the paper's example instruction in every layout.
+
+For each layout it prints each subtask as it completes, with the step count, and saves a picture
+(camera frames beside a top-down map with the path) as ``OUT/oracle_<layout>.png``. Exit status
+0 when every layout succeeded.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from icl_sim_node.env import ICLKitchenEnv
+from icl_sim_node.layouts import LAYOUTS
+from icl_sim_node.pictures import episode_picture, record_oracle_episode
+from icl_sim_node.tasks import PAPER_INSTRUCTION
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the oracle demo; return 0 on success in every layout."""
+    parser = argparse.ArgumentParser(prog="icl demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--layouts", nargs="+", default=list(LAYOUTS), choices=list(LAYOUTS))
+    parser.add_argument("--instruction", default=PAPER_INSTRUCTION)
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for the pictures")
+    parser.add_argument("--image-size", type=int, default=160)
+    parser.add_argument("--seed", type=int, default=0, help="episode seed (start pose)")
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    failures = []
+    for layout in args.layouts:
+        started = time.perf_counter()
+        env = ICLKitchenEnv(layout=layout, instruction=args.instruction, image_size=args.image_size)
+        frames, log, success = record_oracle_episode(env, args.seed)
+        steps = len(frames) - 1
+        print(f"[{layout}] {args.instruction!r} from {frames[0].pose}:")
+        print("\n".join(f"  {line}" for line in log))
+        picture = episode_picture(env.world, frames, f"oracle, layout '{layout}': {args.instruction}",
+                                  args.out / f"oracle_{layout}.png")
+        print(f"  {'success' if success else 'FAILED'} in {steps} steps ({time.perf_counter() - started:.1f} s); picture: {picture}")
+        env.close()
+        if not success:
+            failures.append(layout)
+    if failures:
+        print(f"icl demo: the oracle failed in {', '.join(failures)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

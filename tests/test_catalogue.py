@@ -1,0 +1,66 @@
+"""The catalogue's names and the world's objects and layouts agree."""
+from __future__ import annotations
+
+import pytest
+
+from icl_instruction_node.catalogue import ALL_OBJECTS, PAPER_OBJECTS, PICKABLE, RECEPTACLES, place_relation
+from icl_sim_node.layouts import KITCHEN_LAYOUTS, LAYOUTS, Layout, get_layout
+from icl_sim_node.objects import BACKGROUND_SEG_ID, COLOURS, FURNITURE, SEG_IDS, furniture_parts, item_parts
+from icl_sim_node.world import KitchenWorld, WorldConfig, WorldState
+
+
+def test_every_catalogue_object_has_a_unique_segmentation_id_and_colour() -> None:
+    assert set(SEG_IDS) == set(ALL_OBJECTS) == set(COLOURS)
+    assert len(set(SEG_IDS.values())) == len(ALL_OBJECTS) and BACKGROUND_SEG_ID not in SEG_IDS.values()
+    assert len(set(COLOURS.values())) == len(ALL_OBJECTS)
+
+
+def test_every_object_has_a_distinct_shape() -> None:
+    shapes = {name: tuple((p.geometry, p.size) for p in item_parts(name)) for name in PICKABLE + ("plate",)}
+    shapes |= {name: tuple((p.geometry, p.size) for p in furniture_parts(name, 0.25, 0.25)) for name in FURNITURE}
+    assert set(shapes) == set(ALL_OBJECTS)
+    assert len(set(shapes.values())) == len(ALL_OBJECTS)
+
+
+def test_full_kitchens_hold_every_object_and_tiny_the_paper_ones() -> None:
+    for name in KITCHEN_LAYOUTS:
+        assert set(LAYOUTS[name].objects) == set(ALL_OBJECTS)
+    assert set(LAYOUTS["tiny"].objects) >= set(PAPER_OBJECTS) | {"fridge"}
+    assert len(KITCHEN_LAYOUTS) >= 3 and len(set(LAYOUTS[n].plan for n in KITCHEN_LAYOUTS)) == len(KITCHEN_LAYOUTS)
+
+
+def test_paper_kitchen_places_bowl_bread_and_vase_as_in_the_paper() -> None:
+    kitchen = LAYOUTS["kitchen"]
+    under = {item: kitchen.furniture_at(cell) for item, cell in kitchen.item_cells.items()}
+    assert (under["bowl"], under["bread"], under["vase"]) == ("countertop", "table", "shelf")
+    assert under["plate"] in ("table", "countertop")
+    assert sum(place == "table" for place in under.values()) >= 4
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_every_object_of_a_layout_can_be_seen_from_some_free_pose(layout: str) -> None:
+    with KitchenWorld(WorldConfig(layout=layout, image_size=16)) as world:
+        seen = set()
+        for pose in world.free_poses():
+            seen.update(world.visible(WorldState(pose)))
+        assert seen == set(world.objects)
+
+
+def test_place_relation_is_in_for_the_fridge_only() -> None:
+    assert [place_relation(r) for r in RECEPTACLES] == ["in"] + ["on"] * (len(RECEPTACLES) - 1)
+
+
+def test_layouts_are_chosen_by_name_or_seed() -> None:
+    assert get_layout("galley").name == "galley"
+    assert [get_layout(seed).name for seed in range(4)] == ["kitchen", "galley", "island", "kitchen"]
+
+
+@pytest.mark.parametrize("plan, items, message", [
+    (("#####", "#.X.#", "#####"), {}, r"unknown plan symbol\(s\) \['X'\]"),
+    (("#####", "#.T.#", "#####"), {"bread": (1, 1)}, "item 'bread' at \\(1, 1\\) stands on '.'"),
+    (("#####", "#.T.#", "#####"), {"toaster": (2, 1)}, "unknown item 'toaster'"),
+    (("#####", "#.T.#", "####"), {}, "rows of unequal width"),
+])
+def test_bad_layouts_are_errors(plan: tuple[str, ...], items: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        Layout("bad", plan, items)
