@@ -144,3 +144,58 @@ class TestClient:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def collect(client: TestClient, msg_type: type, topic: str, qos=None) -> list:
+    """Subscribe ``client`` to ``topic`` and return the list the messages are appended to.
+
+    The default QoS is reliable and transient-local (depth 10), so it also receives what a
+    latched publisher (e.g. the sim's first frame) sent before the subscription matched.
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    if qos is None:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    received: list = []
+    client.node.create_subscription(msg_type, topic, received.append, qos)
+    return received
+
+
+def wait_for_subscribers(client: TestClient, publisher, count: int = 1, timeout: float = 20.0) -> None:
+    """Spin until ``publisher`` has matched at least ``count`` subscriptions."""
+    client.spin_until(lambda: publisher.get_subscription_count() >= count, timeout,
+                      f"{count} subscriber(s) of {publisher.topic_name}")
+
+
+def icl_command(*args: str) -> list[str]:
+    """The argv of ``icl <args>`` in the venv, for :class:`NodeProcess`."""
+    return [str(VENV_BIN / "icl"), *args]
+
+
+def sync_with_sim(client: TestClient, states: list, timeout: float = 30.0) -> None:
+    """Return once the sim node has matched every endpoint that ``client`` created before.
+
+    Fast DDS drops a sample that a volatile reader gets before it has itself matched the writer,
+    even when the writer already counts the reader (``get_subscription_count()``): 2 of 15 first
+    Twists sent right after that count turned 1 never reached a fresh sim node. This barrier
+    publishes an invalid plan on the latched ``/instruction/stages`` (the sim reads it
+    transient-local, so it gets it whenever it matches) and waits for the sim's ``plan_error``
+    document on ``states`` (the collected ``/sim/state`` messages). Discovery announces a
+    participant's endpoints in creation order over a reliable channel, so by then the sim has
+    matched the earlier ones too (0 of 25 first Twists lost with it). It clears the sim's plan:
+    publish the real plan afterwards.
+    """
+    import json
+
+    from std_msgs.msg import String
+
+    from icl_instruction_node.ros_common import LATCHED_QOS
+
+    already = len(states)
+
+    def answered() -> bool:
+        return any(json.loads(m.data)["event"] == "plan_error" for m in states[already:])
+
+    probe = client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+    probe.publish(String(data='{"sync probe": true}'))
+    client.spin_until(answered, timeout, "the sim's answer to the sync probe")

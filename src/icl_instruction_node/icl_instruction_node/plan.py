@@ -112,4 +112,6 @@ class Plan:
             data = json.loads(text)
         except json.JSONDecodeError as error:
             raise InstructionError(f"plan is not valid JSON: {error}") from None
+        except RecursionError:
+            raise InstructionError("plan JSON is nested too deeply") from None
         return cls.from_dict(data)

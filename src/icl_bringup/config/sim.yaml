@@ -1,0 +1,24 @@
+# Parameters of the icl_sim node (icl_sim_node.sim_bridge.SimNodeConfig; these are its defaults).
+# Use: ros2 run icl_sim_node sim_node --ros-args --params-file src/icl_bringup/config/sim.yaml
+icl_sim:
+  ros__parameters:
+    layout: kitchen
+    image_size: 128
+    seed: 0
+    task_stage: -1
+    step_penalty: -0.05
+    stage_rewards: [5.0, 10.0, 15.0, 20.0]
+    reward_scaling: incremental
+    reward_shaping: neutral
+    motion_mode: discrete
+    control_rate_hz: 20.0
+    command_timeout_s: 0.5
+    max_linear_speed: 1.0
+    max_angular_speed: 6.283185307179586
+    camera_topic: /camera/image_raw
+    odom_topic: /odom
+    state_topic: /sim/state
+    cmd_vel_topic: /cmd_vel
+    stages_topic: /instruction/stages
+    gripper_service: /gripper
+    reset_service: /sim/reset

@@ -1,0 +1,162 @@
+"""The MCAP recorder: a session of the running sim node, read back with the mcap + mcap_ros2 readers."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+
+from icl_bringup.mcap_io import DEFINITION_SEPARATOR, RecordingWriter, WriterOptions, iter_records, message_definition
+
+pytestmark = pytest.mark.ros
+
+TURNS = 5
+SIM_TOPICS = {"/camera/image_raw": "sensor_msgs/msg/Image", "/odom": "nav_msgs/msg/Odometry",
+              "/sim/state": "std_msgs/msg/String", "/cmd_vel": "geometry_msgs/msg/Twist",
+              "/instruction/stages": "std_msgs/msg/String"}
+
+
+def test_schema_text_is_the_definition_with_its_dependencies() -> None:
+    text = message_definition("nav_msgs/msg/Odometry")
+    blocks = text.split(DEFINITION_SEPARATOR + "\n")
+    names = [block.splitlines()[0] for block in blocks[1:]]
+    assert "MSG: std_msgs/Header" in names and "MSG: builtin_interfaces/Time" in names
+    assert "MSG: geometry_msgs/Quaternion" in names and len(names) == len(set(names))
+    assert blocks[0].startswith("# This represents an estimate of a position and velocity")
+    with pytest.raises(FileNotFoundError, match="nav_msgs/msg/Nope"):
+        message_definition("nav_msgs/msg/Nope")
+    with pytest.raises(ValueError, match="'Image'"):
+        message_definition("Image")
+
+
+def test_recorder_refuses_an_existing_output_file(tmp_path: Path) -> None:
+    existing = tmp_path / "run.mcap"
+    existing.write_bytes(b"keep me")
+    from ros_harness import icl_command
+
+    result = subprocess.run(icl_command("record", "-o", str(existing)), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "exists" in result.stderr
+    assert existing.read_bytes() == b"keep me"
+
+
+def _record_a_session(ros_domain: int, ros_client, output: Path, recorder_args: list[str], stop_signal: int) -> None:
+    """Run sim + recorder, drive TURNS left turns, wait until they are on disk, stop with ``stop_signal``."""
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import String
+
+    from icl_instruction_node.ros_common import COMMAND_QOS
+    from ros_harness import NodeProcess, collect, icl_command, sync_with_sim, wait_for_subscribers
+
+    with NodeProcess("sim_node", ros_domain, ["--ros-args", "-p", "image_size:=32"]), \
+            NodeProcess(icl_command("record", "-o", str(output), *recorder_args), ros_domain) as recorder:
+        states = collect(ros_client, String, "/sim/state")
+        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
+        wait_for_subscribers(ros_client, cmd_vel, count=2, timeout=30)  # the sim and the recorder
+        sync_with_sim(ros_client, states)  # one plan_error document, and /instruction/stages appears
+        subscribers = {"/camera/image_raw": 1, "/odom": 1, "/sim/state": 2, "/instruction/stages": 2}
+        ros_client.spin_until(lambda: all(ros_client.node.count_subscribers(topic) >= count for topic, count in subscribers.items()),
+                              20, "the recorder's subscriptions")
+        # The sim's latched writers keep one message: what it published before it matched the
+        # recorder's readers may be only its last one. Start once the recorder has that one.
+        synced_step = json.loads(states[-1].data)["step"]
+        ros_client.spin_until(lambda: _last_step_on_disk(output) == synced_step, 15, "the recorder to catch up")
+        turn = Twist()
+        turn.angular.z = 1.0
+        for expected in range(len(states) + 1, len(states) + TURNS + 1):
+            cmd_vel.publish(turn)
+            ros_client.spin_until(lambda: len(states) >= expected, 10, f"state {expected}")
+        ros_client.spin_until(lambda: _last_step_on_disk(output) == synced_step + TURNS, 15, "the turns on disk")
+        exit_code = recorder.stop(stop_signal)
+        assert exit_code == (0 if stop_signal != signal.SIGKILL else -signal.SIGKILL), recorder.log()
+
+
+def _last_step_on_disk(path: Path) -> int | None:
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    states = [m for m in iter_records(path) if m.topic == "/sim/state"] if path.exists() else []
+    return json.loads(deserialize_message(states[-1].cdr, String).data)["step"] if states else None
+
+
+def _check_states(states: list[dict]) -> None:
+    """The start-up reset (unless the latched writer had replaced it), the sync probe's answer, the turns."""
+    events = [state["event"] for state in states]
+    assert events in (["reset", "plan_error", *["action"] * TURNS], ["plan_error", *["action"] * TURNS]), events
+    steps = [state["step"] for state in states]
+    assert steps == list(range(steps[0], steps[0] + len(steps)))
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_recorded_session_reads_back_with_the_mcap_ros2_decoder(ros_domain: int, ros_client, tmp_path: Path,
+                                                                 stop_signal: int) -> None:
+    output = tmp_path / "run.mcap"
+    _record_a_session(ros_domain, ros_client, output, ["--flush-interval", "0.2"], stop_signal)
+    with output.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert summary is not None, "a cleanly stopped recording has a summary"
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+        assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+        assert {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()} == SIM_TOPICS
+        decoded = list(reader.iter_decoded_messages(log_time_order=False))
+    counts = {topic: sum(1 for _, c, _, _ in decoded if c.topic == topic) for topic in SIM_TOPICS if topic != "/sim/state"}
+    assert counts == {"/camera/image_raw": TURNS + 1, "/odom": TURNS + 1, "/cmd_vel": TURNS, "/instruction/stages": 1}
+    _check_states([json.loads(m.data) for _, c, _, m in decoded if c.topic == "/sim/state"])
+    log_times = [message.log_time for _, _, message, _ in decoded]
+    assert log_times == sorted(log_times)
+    by_topic = {c.topic: m for _, c, _, m in decoded}
+    assert (by_topic["/camera/image_raw"].width, by_topic["/camera/image_raw"].encoding) == (32, "rgb8")
+    assert by_topic["/cmd_vel"].angular.z == 1.0 and by_topic["/odom"].child_frame_id == "base_link"
+
+
+def test_a_sigkilled_recording_keeps_every_closed_chunk(ros_domain: int, ros_client, tmp_path: Path) -> None:
+    output = tmp_path / "killed.mcap"
+    _record_a_session(ros_domain, ros_client, output, ["--all", "--flush-interval", "0.2"], signal.SIGKILL)
+    with output.open("rb") as stream, pytest.raises(McapError):
+        make_reader(stream).get_summary()  # no footer: the writer really died
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    decoded: dict[str, list] = {}
+    decoder_factory = DecoderFactory()
+    with output.open("rb") as stream:
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    channel = channels[record.channel_id]
+                    decode = decoder_factory.decoder_for(channel.message_encoding, schemas[channel.schema_id])
+                    decoded.setdefault(channel.topic, []).append(decode(record.data))
+        except McapError:
+            pass  # the reader reached the unfinished end of the file
+    assert set(decoded) == set(SIM_TOPICS), "--all records every topic but /rosout and /parameter_events"
+    _check_states([json.loads(m.data) for m in decoded["/sim/state"]])
+    assert len(decoded["/camera/image_raw"]) == TURNS + 1
+
+
+def test_writer_chunks_reach_the_disk_before_the_file_is_finished(tmp_path: Path) -> None:
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    path = tmp_path / "open.mcap"
+    writer = RecordingWriter(path, WriterOptions(chunk_size=256, compression="lz4"))
+    writer.add_topic("/chatter", "std_msgs/msg/String")
+    written = 42  # deterministic sizes: the last chunk is still open after message 42
+    for i in range(written):
+        writer.write("/chatter", serialize_message(String(data=f"message {i:02d} " + "x" * 40)), log_time_ns=1000 + i)
+    on_disk = [m.log_time_ns for m in iter_records(path)]  # while the writer is still open
+    assert 0 < len(on_disk) < written and on_disk == list(range(1000, 1000 + len(on_disk)))
+    writer.flush()
+    assert len(list(iter_records(path))) == written
+    writer.close()
+    assert len(list(iter_records(path))) == written

@@ -1,0 +1,310 @@
+"""The sim node: its rclpy-free logic (Twist mapping, integrator, session) and the node on real ROS."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from icl_sim_node.sim_bridge import (
+    FORWARD, LEFT, RIGHT, SimNodeConfig, TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion,
+)
+from icl_sim_node.sim_session import SimSession
+from icl_sim_node.world import KitchenWorld, WorldConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+SIM_YAML = ROOT / "src" / "icl_bringup" / "config" / "sim.yaml"
+CONFIG = SimNodeConfig()
+
+
+# --- Twist checks and mapping --------------------------------------------------------------
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("where", range(6))
+def test_twist_with_any_non_finite_component_is_rejected(bad: float, where: int) -> None:
+    components = [0.1, 0.0, 0.0, 0.0, 0.0, 0.5]
+    components[where] = bad
+    check = check_twist(components[:3], components[3:], CONFIG)
+    assert check.rejected is not None and "non-finite" in check.rejected
+
+
+def test_huge_finite_twist_is_clamped_to_the_limits_and_keeps_its_sign() -> None:
+    check = check_twist((1e300, 0, 0), (0, 0, -1e12), CONFIG)
+    assert check.rejected is None and check.clamped
+    assert (check.linear_x, check.angular_z) == (CONFIG.max_linear_speed, -CONFIG.max_angular_speed)
+    assert not check_twist((0.25, 0, 0), (0, 0, 0), CONFIG).clamped
+
+
+@pytest.mark.parametrize(("linear_x", "angular_z", "expected"), [
+    (0.25, 0.0, FORWARD), (0.25, 1.0, FORWARD), (0.0, 1.0, LEFT), (0.0, -1.0, RIGHT),
+    (0.0, 0.0, None), (-0.25, 0.0, None),
+])
+def test_discrete_mapping_of_design_md(linear_x: float, angular_z: float, expected: int | None) -> None:
+    assert discrete_primitive(linear_x, angular_z) == expected
+
+
+def test_integrator_emits_one_primitive_per_cell_and_quarter_turn() -> None:
+    integrator = TwistIntegrator(cell_size=0.25, command_timeout_s=10.0)
+    integrator.command(0.25, 0.0, now_s=0.0)
+    emitted = [a for t in range(1, 41) for a in integrator.advance(0.05, now_s=t * 0.05)]  # 2 s at 0.25 m/s
+    assert emitted == [FORWARD, FORWARD]
+    integrator.command(0.0, -math.pi / 2, now_s=2.0)
+    emitted = [a for t in range(1, 21) for a in integrator.advance(0.05, now_s=2.0 + t * 0.05)]  # 1 s at -90°/s
+    assert emitted == [RIGHT]
+
+
+def test_integrator_stops_on_a_stale_or_zero_command() -> None:
+    integrator = TwistIntegrator(cell_size=0.25, command_timeout_s=0.5)
+    integrator.command(1.0, 0.0, now_s=0.0)
+    assert integrator.advance(0.2, now_s=0.2) == []  # 0.2 m so far
+    assert integrator.advance(0.2, now_s=0.7) == []  # command is stale: remainder dropped
+    assert integrator.distance == 0.0
+    integrator.command(0.0, 0.0, now_s=1.0)
+    assert integrator.advance(1.0, now_s=1.0) == []
+
+
+def test_planar_pose_and_quaternion() -> None:
+    x, y, yaw = planar_pose(2, 3, 1)
+    assert (x, y) == pytest.approx((0.625, 0.875)) and yaw == pytest.approx(math.pi / 2)
+    qx, qy, qz, qw = yaw_quaternion(yaw)
+    assert (qx, qy) == (0.0, 0.0) and qz**2 + qw**2 == pytest.approx(1.0) and qz == pytest.approx(math.sqrt(0.5))
+
+
+def test_bad_config_values_are_named() -> None:
+    with pytest.raises(ValueError, match="motion_mode 'teleport'"):
+        SimNodeConfig(motion_mode="teleport")
+    with pytest.raises(ValueError, match="control_rate_hz"):
+        SimNodeConfig(control_rate_hz=0.0)
+    with pytest.raises(ValueError, match="'cubic'"):
+        SimNodeConfig(reward_scaling="cubic")
+
+
+def test_sim_yaml_sets_exactly_the_config_fields() -> None:
+    parameters = yaml.safe_load(SIM_YAML.read_text())["icl_sim"]["ros__parameters"]
+    assert set(parameters) == {field.name for field in dataclasses.fields(SimNodeConfig)}
+    values = {name: tuple(value) if isinstance(value, list) else value for name, value in parameters.items()}
+    assert SimNodeConfig(**values) == SimNodeConfig()
+
+
+# --- the session (no ROS) ------------------------------------------------------------------
+@pytest.fixture
+def session() -> SimSession:
+    world = KitchenWorld(WorldConfig(layout="kitchen", image_size=32, seed=3))
+    yield SimSession(world)
+    world.close()
+
+
+def _find_plan(name: str) -> str:
+    return json.dumps({"text": f"find the {name}", "stages": [f"find the {name}"],
+                       "subtasks": [{"verb": "find", "object": name, "receptacle": None, "relation": None}]})
+
+
+def test_step_counter_grows_with_every_document_and_across_resets(session: SimSession) -> None:
+    steps = [session.reset(seed=1)["step"], session.act(LEFT)[1]["step"], session.reset()["step"],
+             session.set_plan("not json")["step"], session.act(RIGHT)[1]["step"]]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    assert session.episode == 2
+
+
+def test_a_find_plan_completes_when_its_object_comes_into_view(session: SimSession) -> None:
+    for seed in range(50):  # a start pose from which one left turn brings something into view
+        session.reset(seed=seed)
+        after, _ = session.world.transition(session.world.state, LEFT)
+        newly_seen = set(session.world.visible_objects(after)) - set(session.world.visible_objects())
+        if newly_seen:
+            break
+    else:
+        pytest.fail("no start pose among 50 seeds sees a new object after one left turn")
+    target = sorted(newly_seen)[0]
+    assert session.set_plan(_find_plan(target))["event"] == "plan"
+    _, document = session.act(LEFT)
+    task = document["task"]
+    assert task["completed"] == [0] and task["success"] and task["done"]
+    assert task["reward"] == pytest.approx(-0.05 + 5.0)
+    _, after_done = session.act(LEFT)
+    assert after_done["task"]["reward"] == 0.0 and after_done["task"]["completed"] == []
+
+
+def test_plans_that_cannot_run_here_are_error_documents_not_crashes() -> None:
+    with KitchenWorld(WorldConfig(layout="tiny", image_size=32)) as world:
+        session = SimSession(world)
+        missing = session.set_plan(_find_plan("kettle"))
+        assert missing["event"] == "plan_error" and "kettle" in missing["error"] and missing["task"] is None
+        garbage = session.set_plan("{not json")
+        assert garbage["event"] == "plan_error" and "JSON" in garbage["error"]
+        bad_stage = session.set_plan(_find_plan("bowl"))
+        assert bad_stage["event"] == "plan"
+        assert "stage 3 out of range" in session.reset(stage=3)["error"]
+        assert session.reset(stage=0)["task"]["plan"] == "find the bowl", "the plan is kept for a later reset"
+
+
+def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:
+    session.reset(seed=0)
+    success, message, document = session.gripper(pick=False)
+    assert (success, message) == (False, "hand empty")
+    assert document["outcome"]["event"] == "failed"
+
+
+# --- the node on ROS -----------------------------------------------------------------------
+@pytest.mark.ros
+@pytest.mark.parametrize(("parameter", "named"), [
+    ("motion_mode:=teleport", "'teleport'"),
+    ("layout:=moon_base", "'moon_base'"),
+    ("control_rate_hz:=fast", "control_rate_hz"),
+    ("camera_topic:=/not a topic", "not a topic"),
+])
+def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int, parameter: str, named: str) -> None:
+    import subprocess
+
+    from ros_harness import VENV_BIN, ros_environment
+
+    result = subprocess.run([str(VENV_BIN / "sim_node"), "--ros-args", "-p", parameter], env=ros_environment(ros_domain),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert named in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.ros
+def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, tmp_path: Path) -> None:
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+    from std_srvs.srv import SetBool, Trigger
+
+    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+    from icl_sim_node.tasks import PAPER_PLAN
+    from ros_harness import NodeProcess, collect, sync_with_sim, wait_for_subscribers
+
+    params = yaml.safe_load(SIM_YAML.read_text())
+    params["icl_sim"]["ros__parameters"].update(layout="tiny", image_size=48, seed=5)
+    params_file = tmp_path / "sim.yaml"
+    params_file.write_text(yaml.safe_dump(params))
+    with NodeProcess("sim_node", ros_domain, ["--ros-args", "--params-file", str(params_file)]) as sim:
+        images = collect(ros_client, Image, "/camera/image_raw")
+        odoms = collect(ros_client, Odometry, "/odom")
+        states = collect(ros_client, String, "/sim/state")
+        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
+        plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+        gripper = ros_client.node.create_client(SetBool, "/gripper")
+        reset = ros_client.node.create_client(Trigger, "/sim/reset")
+        set_parameters = ros_client.node.create_client(SetParameters, "/icl_sim/set_parameters")
+        ros_client.spin_until(lambda: images and odoms and states, 30, "the first frame, odometry and state")
+        wait_for_subscribers(ros_client, cmd_vel)
+        sync_with_sim(ros_client, states)
+
+        def latest() -> dict:
+            return json.loads(states[-1].data)
+
+        frame = images[0]
+        assert (frame.height, frame.width, frame.encoding, frame.step, len(frame.data)) == (48, 48, "rgb8", 144, 48 * 48 * 3)
+        assert frame.header.frame_id == "camera"
+        assert (odoms[0].header.frame_id, odoms[0].child_frame_id) == ("odom", "base_link")
+        first = json.loads(states[0].data)
+        assert first["event"] == "reset" and first["ground_truth"]["layout"] == "tiny"
+        assert len(images) == 1, "a plan document comes without a new frame"
+
+        turn_left = Twist()
+        turn_left.angular.z = 1.0
+        cmd_vel.publish(turn_left)
+        ros_client.spin_until(lambda: latest()["event"] == "action" and len(odoms) == 2, 10, "the state after a left turn")
+        turned = latest()
+        assert turned["outcome"]["event"] == "turned" and turned["step"] > first["step"]
+        assert turned["ground_truth"]["pose"]["heading"] == (first["ground_truth"]["pose"]["heading"] + 1) % 4
+        yaw = turned["ground_truth"]["pose"]["heading"] * math.pi / 2
+        assert odoms[1].pose.pose.orientation.z == pytest.approx(math.sin(yaw / 2))
+
+        cmd_vel.publish(Twist())  # a zero Twist does nothing ...
+        place = ros_client.call(gripper, SetBool.Request(data=False))
+        assert (place.success, place.message) == (False, "hand empty")
+        ros_client.spin_until(lambda: latest()["step"] == turned["step"] + 1, 10, "the state after the gripper call")
+        assert latest()["outcome"]["action"] == 4  # ... so the next state is the gripper's
+
+        plans.publish(String(data=_find_plan("kettle")))
+        ros_client.spin_until(lambda: latest()["event"] == "plan_error", 10, "the plan error")
+        assert "kettle" in latest()["error"]
+        plans.publish(String(data=PAPER_PLAN.to_json()))
+        ros_client.spin_until(lambda: latest()["event"] == "plan", 10, "the paper plan")
+        new_values = [Parameter("seed", Parameter.Type.INTEGER, 11).to_parameter_msg(),
+                      Parameter("task_stage", Parameter.Type.INTEGER, 1).to_parameter_msg()]
+        results = ros_client.call(set_parameters, SetParameters.Request(parameters=new_values)).results
+        assert all(result.successful for result in results)
+
+        frames_before = len(images)
+        answer = ros_client.call(reset, Trigger.Request())
+        assert answer.success and "episode 2" in answer.message
+        ros_client.spin_until(lambda: len(images) > frames_before, 10, "a frame after the reset")
+        ros_client.spin_until(lambda: latest()["event"] == "reset", 10, "the reset state")
+        assert (latest()["task"]["stage"], latest()["task"]["n_subtasks"]) == (1, 2)
+        with KitchenWorld(WorldConfig(layout="tiny", image_size=48)) as expected:
+            assert latest()["ground_truth"]["pose"] == expected.reset(seed=11).pose.to_dict()
+        assert sim.alive()
+
+
+@pytest.mark.ros
+def test_oracle_actions_over_ros_complete_the_paper_task(ros_domain: int, ros_client) -> None:
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import String
+    from std_srvs.srv import SetBool
+
+    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+    from icl_sim_node.oracle import shortest_actions
+    from icl_sim_node.tasks import PAPER_PLAN
+    from ros_harness import NodeProcess, collect, sync_with_sim, wait_for_subscribers
+
+    args = ["--ros-args", "-p", "image_size:=32", "-p", "seed:=7", "-p", "reward_scaling:=div10"]
+    with NodeProcess("sim_node", ros_domain, args):
+        states = collect(ros_client, String, "/sim/state")
+        plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
+        gripper = ros_client.node.create_client(SetBool, "/gripper")
+        wait_for_subscribers(ros_client, cmd_vel)
+        sync_with_sim(ros_client, states)
+        plans.publish(String(data=PAPER_PLAN.to_json()))
+
+        def latest() -> dict:
+            return json.loads(states[-1].data)
+
+        ros_client.spin_until(lambda: states and latest()["event"] == "plan", 20, "the sim to take the plan")
+        with KitchenWorld(WorldConfig(image_size=32)) as planner:
+            planner.set_state(planner.state_from_key(tuple(latest()["state_key"])))
+            actions = shortest_actions(planner, PAPER_PLAN)
+        assert actions, "the oracle finds a path from the start pose"
+        for action in actions:
+            step = latest()["step"]
+            if action in (3, 4):
+                assert ros_client.call(gripper, SetBool.Request(data=action == 3)).success
+            else:
+                twist = Twist()
+                twist.linear.x, twist.angular.z = {0: (0.25, 0.0), 1: (0.0, 1.0), 2: (0.0, -1.0)}[action]
+                cmd_vel.publish(twist)
+            ros_client.spin_until(lambda: latest()["step"] > step, 10, f"the state after action {action}")
+        task = latest()["task"]
+        assert task["success"] and task["done"] and task["completed"] == [3]
+        assert task["reward"] == pytest.approx((-0.05 + 20.0) / 10)  # div10 scaling from the parameter
+        assert latest()["ground_truth"]["placed"] == [{"object": "bread", "receptacle": "fridge", "relation": "in"}]
+
+
+@pytest.mark.ros
+def test_continuous_mode_turns_after_integrating_a_quarter_turn(ros_domain: int, ros_client) -> None:
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import String
+
+    from icl_instruction_node.ros_common import COMMAND_QOS
+    from ros_harness import NodeProcess, collect, wait_for_subscribers
+
+    args = ["--ros-args", "-p", "motion_mode:=continuous", "-p", "image_size:=32", "-p", "control_rate_hz:=50.0"]
+    with NodeProcess("sim_node", ros_domain, args):
+        states = collect(ros_client, String, "/sim/state")
+        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
+        wait_for_subscribers(ros_client, cmd_vel)
+        ros_client.spin_until(lambda: states, 30, "the first state")
+        spin = Twist()
+        spin.angular.z = math.pi  # 90° in 0.5 s
+        ros_client.node.create_timer(0.05, lambda: cmd_vel.publish(spin))  # a teleop stream at 20 Hz
+        ros_client.spin_until(lambda: len(states) >= 3, 10, "two turns")
+        assert {json.loads(m.data)["outcome"]["action"] for m in states[1:]} == {LEFT}
