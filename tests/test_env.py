@@ -31,7 +31,7 @@ def play_oracle(env: ICLKitchenEnv, seed: int) -> tuple[float, int, dict]:
 def test_gymnasium_env_checker_passes(stage: int) -> None:
     env = gymnasium.make(ENV_ID, layout="tiny", image_size=32, stage=stage, targets=["bread", "vase"])
     check_env(env.unwrapped)
-    assert env.action_space.n == [3, 4, 5, 5][stage - 1]
+    assert env.action_space.n == [3, 4, 4, 5][stage - 1]
     env.close()
 
 

@@ -30,7 +30,7 @@ def verifier_at(world: KitchenWorld, plan: Plan, pose: Pose, reward: RewardConfi
 
 
 def test_action_count_grows_with_the_stage() -> None:
-    assert [action_count(PAPER_PLAN.stage(k)) for k in range(4)] == [3, 4, 5, 5]
+    assert [action_count(PAPER_PLAN.stage(k)) for k in range(4)] == [3, 4, 4, 5]
     assert action_count(parse_instruction("go to the fridge")) == 3
 
 

@@ -72,15 +72,14 @@ class RewardConfig:
 
 def action_count(plan: Plan) -> int:
     """How many actions (ids 0..n-1) a plan's stage uses: 3 (forward, left, right), +1 (pick up)
-    if it picks anything, +1 (place) if it places anything or goes somewhere after a pick.
+    if it picks anything, +1 (place) if it places anything.
 
-    So the paper's stages get 3, 4, 5, 5 actions: stage 3 (find, take, go to) already has the
-    place action, which the stage-4 subtask needs, and placing there fails the episode.
+    So the paper's stages get 3, 4, 4, 5 actions. The head grows only when a stage needs the
+    action: in stage 3 (find, take, go to) a place action could only fail the episode, and with
+    it random exploration ends most stage-3 episodes before the robot reaches the receptacle.
     """
-    verbs = [subtask.verb for subtask in plan.subtasks]
-    picks = "pick" in verbs
-    carries = picks and ("place" in verbs or "goto" in verbs[verbs.index("pick"):])
-    return 3 + picks + carries
+    verbs = {subtask.verb for subtask in plan.subtasks}
+    return 3 + ("pick" in verbs) + ("place" in verbs)
 
 
 def retarget_plan(plan: Plan, target: str) -> Plan:
