@@ -8,14 +8,16 @@ fixed sleep.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
@@ -185,8 +187,6 @@ def sync_with_sim(client: TestClient, states: list, timeout: float = 30.0) -> No
     matched the earlier ones too (0 of 25 first Twists lost with it). It clears the sim's plan:
     publish the real plan afterwards.
     """
-    import json
-
     from std_msgs.msg import String
 
     from icl_instruction_node.ros_common import LATCHED_QOS
@@ -199,3 +199,51 @@ def sync_with_sim(client: TestClient, states: list, timeout: float = 30.0) -> No
     probe = client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
     probe.publish(String(data='{"sync probe": true}'))
     client.spin_until(answered, timeout, "the sim's answer to the sync probe")
+
+
+@dataclass
+class SimEndpoints:
+    """The test's end of the sim node's default topics and services (see :func:`connect_sim`)."""
+
+    images: list  # sensor_msgs/Image from /camera/image_raw
+    odoms: list  # nav_msgs/Odometry from /odom
+    states: list  # std_msgs/String from /sim/state
+    cmd_vel: Any  # publisher of geometry_msgs/Twist
+    plans: Any  # latched publisher of std_msgs/String on /instruction/stages
+    gripper: Any  # std_srvs/SetBool client
+    reset: Any  # std_srvs/Trigger client
+
+    def latest(self) -> dict:
+        """The last ``/sim/state`` document."""
+        return json.loads(self.states[-1].data)
+
+
+def connect_sim(client: TestClient, timeout: float = 30.0) -> SimEndpoints:
+    """Collect the sim's outputs, make publishers and clients for its inputs, and return once the
+    first frame, odometry and state arrived, both services answer and :func:`sync_with_sim`
+    passed (which leaves one ``plan_error`` document in ``states`` and the sim without a plan)."""
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+    from std_srvs.srv import SetBool, Trigger
+
+    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+
+    sim = SimEndpoints(
+        images=collect(client, Image, "/camera/image_raw"),
+        odoms=collect(client, Odometry, "/odom"),
+        states=collect(client, String, "/sim/state"),
+        cmd_vel=client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS),
+        plans=client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS),
+        gripper=client.node.create_client(SetBool, "/gripper"),
+        reset=client.node.create_client(Trigger, "/sim/reset"),
+    )
+    client.spin_until(lambda: sim.images and sim.odoms and sim.states, timeout, "the first frame, odometry and state")
+    wait_for_subscribers(client, sim.cmd_vel, timeout=timeout)
+    wait_for_subscribers(client, sim.plans, timeout=timeout)
+    for service in (sim.gripper, sim.reset):
+        if not service.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {service.srv_name} not available after {timeout:.0f} s")
+    sync_with_sim(client, sim.states, timeout)
+    return sim

@@ -64,3 +64,21 @@ def test_layouts_are_chosen_by_name_or_seed() -> None:
 def test_bad_layouts_are_errors(plan: tuple[str, ...], items: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         Layout("bad", plan, items)
+
+
+def test_default_topic_and_service_names_are_design_md_s() -> None:
+    from icl_instruction_node import topics
+    from icl_instruction_node.instruction_node import InstructionNodeConfig
+    from icl_sim_node.sim_bridge import SimNodeConfig
+
+    # DESIGN.md, "ROS graph": icl_sim, icl_instruction, icl_policy, icl_trainer
+    assert topics.DESIGN_TOPICS == ("/camera/image_raw", "/odom", "/sim/state", "/cmd_vel", "/instruction",
+                                    "/instruction/stages", "/policy/status", "/training/progress")
+    assert (topics.GRIPPER_SERVICE, topics.SIM_RESET_SERVICE) == ("/gripper", "/sim/reset")
+    sim = SimNodeConfig()
+    assert (sim.camera_topic, sim.odom_topic, sim.state_topic, sim.cmd_vel_topic, sim.stages_topic) == (
+        "/camera/image_raw", "/odom", "/sim/state", "/cmd_vel", "/instruction/stages")
+    assert (sim.gripper_service, sim.reset_service) == ("/gripper", "/sim/reset")
+    instruction = InstructionNodeConfig()
+    assert (instruction.instruction_topic, instruction.stages_topic, instruction.error_topic) == (
+        "/instruction", "/instruction/stages", "/instruction/error")

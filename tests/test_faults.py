@@ -82,29 +82,18 @@ def send_all(client, inputs: list[FaultInput], replies: Callable[[], int], timeo
 
 
 def test_sim_node_survives_malformed_input(ros_domain: int, ros_client) -> None:
-    from geometry_msgs.msg import Twist
-    from sensor_msgs.msg import Image
     from std_msgs.msg import String
     from std_srvs.srv import SetBool, Trigger
 
-    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
     from icl_sim_node.sim_bridge import SimNodeConfig, check_twist, discrete_primitive
-    from ros_harness import NodeProcess, collect, sync_with_sim, wait_for_subscribers
+    from ros_harness import NodeProcess, connect_sim
 
     rng = random.Random(SEED)
     args = ["--ros-args", "-p", "layout:=tiny", "-p", "image_size:=32"]
     with NodeProcess("sim_node", ros_domain, args) as sim:
-        images = collect(ros_client, Image, "/camera/image_raw")
-        states = collect(ros_client, String, "/sim/state")
-        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
-        plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
-        gripper = ros_client.node.create_client(SetBool, "/gripper")
-        reset = ros_client.node.create_client(Trigger, "/sim/reset")
-        wait_for_subscribers(ros_client, cmd_vel)
-        wait_for_subscribers(ros_client, plans)
-        assert gripper.wait_for_service(timeout_sec=20) and reset.wait_for_service(timeout_sec=20)
-        ros_client.spin_until(lambda: images and states, 20, "the first frame and state")
-        sync_with_sim(ros_client, states)
+        endpoints = connect_sim(ros_client)
+        images, states = endpoints.images, endpoints.states
+        cmd_vel, plans, gripper, reset = endpoints.cmd_vel, endpoints.plans, endpoints.gripper, endpoints.reset
 
         def one_input() -> FaultInput:
             draw = rng.random()

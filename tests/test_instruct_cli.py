@@ -51,3 +51,18 @@ def test_bad_timeout_is_a_usage_error(ros_domain: int, timeout: str) -> None:
     result = instruct(ros_domain, "find the bread", "--timeout", timeout)
     assert result.returncode == 2
     assert f"timeout must be a positive number of seconds, got {timeout!r}" in result.stderr
+
+
+@pytest.mark.parametrize(("option", "name", "reason"), [
+    ("--stages-topic", "/not a topic", "must not contain characters other than alphanumerics"),
+    ("--instruction-topic", "", "must not be empty string"),
+    ("--error-topic", "/instruction/", "must not end with a forward slash"),
+])
+def test_bad_topic_name_is_a_usage_error(option: str, name: str, reason: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_bringup.instruct import main
+
+    with pytest.raises(SystemExit) as exited:
+        main(["find the bread", option, name])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}: bad topic name {name!r}: topic name {reason}" in err and "Traceback" not in err

@@ -85,3 +85,20 @@ def test_topics_are_parameters(ros_domain: int, ros_client: TestClient) -> None:
         topics.send("slice it")
         ros_client.spin_until(lambda: topics.errors, TIMEOUT, "the error on /robot/error")
         assert "unsupported verb 'slice'" in topics.errors[0]["error"]
+
+
+@pytest.mark.parametrize(("command", "parameter", "named"), [
+    (("instruction_node",), "error_topic:=5", "'error_topic' to '5' of type 'INTEGER', expecting type 'STRING'"),
+    (("icl", "instruction"), "stages_topic:=/not a topic", "'/not a topic'"),
+])
+def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int, command: tuple[str, ...],
+                                                                 parameter: str, named: str) -> None:
+    import subprocess
+
+    from ros_harness import VENV_BIN, ros_environment
+
+    result = subprocess.run([str(VENV_BIN / command[0]), *command[1:], "--ros-args", "-p", parameter],
+                            env=ros_environment(ros_domain), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "\ninstruction_node: " in "\n" + result.stderr and named in result.stderr
+    assert "Traceback" not in result.stderr

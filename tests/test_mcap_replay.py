@@ -84,3 +84,72 @@ def test_replay_names_a_missing_recording(tmp_path: Path) -> None:
 
     result = subprocess.run(icl_command("replay", str(tmp_path / "nope.mcap")), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "no such recording" in result.stderr
+
+
+@pytest.mark.parametrize(("content", "named"), [
+    (b"", "is not an MCAP recording (it ends before its first record)"),
+    (b"PK\x03\x04 this is a zip, not a recording", "is not an MCAP recording (not a valid MCAP file, invalid magic"),
+    (b"\x89MCAP0\r\n\x01" + b"\xff" * 20, "is not an MCAP recording (HEADER record has length"),
+])
+def test_replay_of_a_file_that_is_no_recording_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                                 content: bytes, named: str) -> None:
+    from icl_bringup import replay
+
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(content)
+    assert replay.main([str(corrupt)]) == 1
+    assert capsys.readouterr().err.startswith(f"icl replay: {corrupt} {named}")
+
+
+def test_a_cut_off_recording_replays_what_it_holds_and_an_empty_one_says_so(tmp_path: Path) -> None:
+    from icl_bringup.mcap_io import iter_records
+    from icl_bringup.replay import load_messages
+
+    recording = tmp_path / "run.mcap"
+    _make_recording(recording)
+    data = recording.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2 + 200])  # a whole chunk, then half the summary
+    assert [m.cdr for m in load_messages(cut, None)] == [m.cdr for m in iter_records(recording)]
+    empty = tmp_path / "empty.mcap"
+    RecordingWriter(empty).close()
+    with pytest.raises(ValueError, match=r"empty.mcap holds nothing to replay \(no messages\)"):
+        load_messages(empty, None)
+
+
+def test_replay_names_the_topics_a_recording_holds_when_none_is_wanted(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_bringup import replay
+
+    recording = tmp_path / "run.mcap"
+    _make_recording(recording)
+    assert replay.main([str(recording), "--topics", "/odom", "/tf"]) == 1
+    assert capsys.readouterr().err == (f"icl replay: {recording} holds nothing to replay "
+                                       "(none on /odom, /tf; it holds /camera/image_raw, /chatter)\n")
+
+
+@pytest.mark.parametrize(("options", "named"), [
+    (["--rate", "0"], "--rate must be positive, got 0.0"),
+    (["--rate", "nan"], "--rate must be positive, got nan"),
+    (["--wait-for-subscribers", "-1"], "--wait-for-subscribers must be 0 or more seconds, got -1.0"),
+    (["--rate", "fast"], "invalid float value: 'fast'"),
+])
+def test_bad_replay_options_exit_2_naming_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                     options: list[str], named: str) -> None:
+    from icl_bringup import replay
+
+    recording = tmp_path / "run.mcap"
+    _make_recording(recording)
+    with pytest.raises(SystemExit) as exited:
+        replay.main([str(recording), *options])
+    assert exited.value.code == 2 and named in capsys.readouterr().err
+
+
+def test_bad_ros_arguments_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_bringup import replay
+
+    recording = tmp_path / "run.mcap"
+    _make_recording(recording)
+    with pytest.raises(SystemExit) as exited:
+        replay.main([str(recording), "--ros-args", "-p"])
+    assert exited.value.code == 2 and "icl replay: error: bad ROS arguments: " in capsys.readouterr().err

@@ -43,3 +43,33 @@ def test_icl_parse_runs_from_the_dispatcher() -> None:
     assert Plan.from_json(result.stdout).subtasks == (Subtask("find", "mug"),)
     failed = subprocess.run([str(icl), "parse", "go to the pot"], capture_output=True, text=True, timeout=60)
     assert failed.returncode == 1 and "unsupported object 'pot'" in failed.stderr
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    ([""], "error: empty instruction; give a task such as 'find the bread, take it'"),
+    (["   ", "\t"], "error: empty instruction"),
+    ([","], "error: instruction ',' has no steps; start with a verb"),
+    (["find the \u00dfread"], "error: unsupported character '\\xdf' (U+00DF) at position 9"),
+    (["find the bread, " * 100], "error: instruction too long: 1600 characters; the limit is 1000"),
+    (["--stages", "take it"], "error: 'it' in clause 'take it' refers to nothing"),
+    (["--", "--stages"], "error: unsupported verb '--stages'"),
+])
+def test_edge_cases_exit_1_with_the_reason_and_print_nothing(argv: list[str], message: str,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith(message)
+
+
+@pytest.mark.parametrize("argv", [[], ["--stages"], ["--json", "find the mug"]])
+def test_missing_instruction_or_unknown_option_is_a_usage_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exited:
+        main(argv)
+    assert exited.value.code == 2
+    assert "usage: icl parse" in capsys.readouterr().err
+
+
+def test_words_are_joined_and_trailing_commas_are_dropped(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["find", "the", "bread,,", "--stages"]) == 0
+    assert capsys.readouterr().out == "find the bread\n"

@@ -46,6 +46,37 @@ def test_recorder_refuses_an_existing_output_file(tmp_path: Path) -> None:
     assert existing.read_bytes() == b"keep me"
 
 
+@pytest.mark.parametrize(("options", "named"), [
+    (["-o", "{tmp}/no/such/folder/run.mcap"], "output folder {tmp}/no/such/folder does not exist"),
+    (["-o", "{tmp}/run.mcap", "--chunk-size", "0"], "--chunk-size must be positive, got 0"),
+    (["-o", "{tmp}/run.mcap", "--flush-interval", "-1"], "--flush-interval must be positive, got -1.0"),
+    (["-o", "{tmp}/run.mcap", "--discovery-period", "nan"], "--discovery-period must be positive, got nan"),
+    (["-o", "{tmp}/run.mcap", "--compression", "gzip"], "invalid choice: 'gzip'"),
+    (["-o", "{tmp}/run.mcap", "--chunk-size", "big"], "invalid int value: 'big'"),
+    ([], "the following arguments are required: -o/--output"),
+    (["-o", "{tmp}/" + "x" * 300 + ".mcap"], "File name too long"),
+])
+def test_bad_recorder_options_exit_2_naming_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                       options: list[str], named: str) -> None:
+    from icl_bringup import recorder
+
+    with pytest.raises(SystemExit) as exited:
+        recorder.main([option.format(tmp=tmp_path) for option in options])
+    assert exited.value.code == 2
+    assert named.format(tmp=tmp_path) in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_bad_ros_arguments_exit_2_and_leave_no_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_bringup import recorder
+
+    output = tmp_path / "run.mcap"
+    with pytest.raises(SystemExit) as exited:
+        recorder.main(["-o", str(output), "--ros-args", "--params-file", str(tmp_path / "nope.yaml")])
+    assert exited.value.code == 2 and not output.exists()
+    assert "icl record: error: bad ROS arguments: " in capsys.readouterr().err
+
+
 def _record_a_session(ros_domain: int, ros_client, output: Path, recorder_args: list[str], stop_signal: int) -> None:
     """Run sim + recorder, drive TURNS left turns, wait until they are on disk, stop with ``stop_signal``."""
     from geometry_msgs.msg import Twist

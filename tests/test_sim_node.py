@@ -154,6 +154,9 @@ def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:
     ("layout:=moon_base", "'moon_base'"),
     ("control_rate_hz:=fast", "control_rate_hz"),
     ("camera_topic:=/not a topic", "not a topic"),
+    ("image_size:=1.5", "'image_size' to '1.5' of type 'DOUBLE', expecting type 'INTEGER'"),
+    ("stage_rewards:=[5,10,15,20]", "'stage_rewards' to '[5, 10, 15, 20]' of type 'INTEGER_ARRAY', expecting type 'DOUBLE_ARRAY'"),
+    ("image_size:=8", "image_size 8 is not allowed; allowed: an int in 16..1024"),
 ])
 def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int, parameter: str, named: str) -> None:
     import subprocess
@@ -167,38 +170,46 @@ def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize(("content", "named"), [
+    (None, "Error opening YAML file"),
+    ("icl_sim:\n  ros__parameters:\n    layout: [unclosed\n", "Error parsing"),
+])
+def test_a_params_file_that_cannot_be_read_stops_the_node_with_a_message(ros_domain: int, tmp_path: Path,
+                                                                         content: str | None, named: str) -> None:
+    import subprocess
+
+    from ros_harness import VENV_BIN, ros_environment
+
+    params_file = tmp_path / "sim.yaml"
+    if content is not None:
+        params_file.write_text(content)
+    result = subprocess.run([str(VENV_BIN / "sim_node"), "--ros-args", "--params-file", str(params_file)],
+                            env=ros_environment(ros_domain), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "sim_node: bad ROS arguments: " in result.stderr and str(params_file) in result.stderr
+    assert named in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.ros
 def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, tmp_path: Path) -> None:
     from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    from sensor_msgs.msg import Image
     from std_msgs.msg import String
     from std_srvs.srv import SetBool, Trigger
 
-    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
     from icl_sim_node.tasks import PAPER_PLAN
-    from ros_harness import NodeProcess, collect, sync_with_sim, wait_for_subscribers
+    from ros_harness import NodeProcess, connect_sim
 
     params = yaml.safe_load(SIM_YAML.read_text())
     params["icl_sim"]["ros__parameters"].update(layout="tiny", image_size=48, seed=5)
     params_file = tmp_path / "sim.yaml"
     params_file.write_text(yaml.safe_dump(params))
     with NodeProcess("sim_node", ros_domain, ["--ros-args", "--params-file", str(params_file)]) as sim:
-        images = collect(ros_client, Image, "/camera/image_raw")
-        odoms = collect(ros_client, Odometry, "/odom")
-        states = collect(ros_client, String, "/sim/state")
-        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
-        plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
-        gripper = ros_client.node.create_client(SetBool, "/gripper")
-        reset = ros_client.node.create_client(Trigger, "/sim/reset")
         set_parameters = ros_client.node.create_client(SetParameters, "/icl_sim/set_parameters")
-        ros_client.spin_until(lambda: images and odoms and states, 30, "the first frame, odometry and state")
-        wait_for_subscribers(ros_client, cmd_vel)
-        sync_with_sim(ros_client, states)
-
-        def latest() -> dict:
-            return json.loads(states[-1].data)
+        endpoints = connect_sim(ros_client)
+        images, odoms, states, latest = endpoints.images, endpoints.odoms, endpoints.states, endpoints.latest
+        cmd_vel, plans, gripper, reset = endpoints.cmd_vel, endpoints.plans, endpoints.gripper, endpoints.reset
 
         frame = images[0]
         assert (frame.height, frame.width, frame.encoding, frame.step, len(frame.data)) == (48, 48, "rgb8", 144, 48 * 48 * 3)
@@ -251,23 +262,15 @@ def test_oracle_actions_over_ros_complete_the_paper_task(ros_domain: int, ros_cl
     from std_msgs.msg import String
     from std_srvs.srv import SetBool
 
-    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
     from icl_sim_node.oracle import shortest_actions
     from icl_sim_node.tasks import PAPER_PLAN
-    from ros_harness import NodeProcess, collect, sync_with_sim, wait_for_subscribers
+    from ros_harness import NodeProcess, connect_sim
 
     args = ["--ros-args", "-p", "image_size:=32", "-p", "seed:=7", "-p", "reward_scaling:=div10"]
     with NodeProcess("sim_node", ros_domain, args):
-        states = collect(ros_client, String, "/sim/state")
-        plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
-        cmd_vel = ros_client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS)
-        gripper = ros_client.node.create_client(SetBool, "/gripper")
-        wait_for_subscribers(ros_client, cmd_vel)
-        sync_with_sim(ros_client, states)
-        plans.publish(String(data=PAPER_PLAN.to_json()))
-
-        def latest() -> dict:
-            return json.loads(states[-1].data)
+        endpoints = connect_sim(ros_client)
+        states, latest, cmd_vel, gripper = endpoints.states, endpoints.latest, endpoints.cmd_vel, endpoints.gripper
+        endpoints.plans.publish(String(data=PAPER_PLAN.to_json()))
 
         ros_client.spin_until(lambda: states and latest()["event"] == "plan", 20, "the sim to take the plan")
         with KitchenWorld(WorldConfig(image_size=32)) as planner:

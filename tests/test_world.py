@@ -188,17 +188,21 @@ def test_render_state_of_a_key_matches_stepping_there(world: KitchenWorld) -> No
 def test_same_seed_and_actions_give_identical_observations() -> None:
     actions = [0, 1, 0, 0, 2, 3, 0, 0, 1, 4, 0, 2, 0] * 3
 
-    def run() -> list[np.ndarray]:
-        with KitchenWorld(WorldConfig(layout="galley", image_size=48)) as galley:
+    def run(render_cache_size: int) -> tuple[list[np.ndarray], list[dict]]:
+        config = WorldConfig(layout="galley", image_size=48, render_cache_size=render_cache_size)
+        with KitchenWorld(config) as galley:
             galley.reset(seed=11)
-            frames = [np.array(galley.render())]
+            frames, truths = [np.array(galley.render())], [galley.ground_truth()]
             for action in actions:
                 galley.step(action)
                 frames.append(np.array(galley.render()))
-            return frames
+                truths.append(galley.ground_truth())
+            return frames, truths
 
-    first, second = run(), run()
+    (first, first_truths), (second, second_truths) = run(1024), run(0)  # the second world renders every frame anew
+    assert len({frame.tobytes() for frame in first}) >= 8, "the walk shows many different views"
     assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
+    assert first_truths == second_truths
 
 
 # --- bad input --------------------------------------------------------------------------------

@@ -39,3 +39,26 @@ def test_demo_runs_the_paper_instruction_and_saves_pictures(tmp_path: Path, caps
         assert f"completed {index}: {subtask}" in printed
     assert "success in" in printed
     assert (tmp_path / "oracle_tiny.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(("options", "named"), [
+    (["--instruction", "slice the bread"], "icl demo: layout 'tiny': unsupported verb 'slice'"),
+    (["--instruction", "find the mug"], "icl demo: layout 'tiny': unknown object 'mug' in layout 'tiny'; present: "),
+    (["--image-size", "8"], "icl demo: layout 'tiny': image_size 8 is not allowed; allowed: an int in 16..1024"),
+])
+def test_demo_with_bad_arguments_exits_2_naming_them(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                      options: list[str], named: str) -> None:
+    assert demo.main(["--layouts", "tiny", "--out", str(tmp_path), *options]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith(named) and captured.out == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_demo_into_a_folder_it_cannot_make_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert demo.main(["--layouts", "tiny", "--out", str(blocker / "demo")]) == 2
+    assert capsys.readouterr().err.startswith(f"icl demo: cannot write pictures to {blocker / 'demo'}: ")
+    with pytest.raises(SystemExit):
+        demo.main(["--layouts", "moon_base"])
+    assert "invalid choice: 'moon_base'" in capsys.readouterr().err

@@ -30,7 +30,11 @@ def result_path(root: Path, name: str) -> Path:
 
 
 def run_benchmark(root: Path, name: str, script: Path, extra_args: Sequence[str]) -> dict:
-    """Run one benchmark script from ``root``; return the JSON it wrote."""
+    """Run one benchmark script from ``root``; return the JSON it wrote.
+
+    Raises RuntimeError, naming the benchmark, if the script fails, writes no new result or
+    writes one that is not JSON.
+    """
     result = result_path(root, name)
     before = result.stat().st_mtime_ns if result.exists() else None
     completed = subprocess.run([sys.executable, str(script), *extra_args], cwd=root)
@@ -38,7 +42,10 @@ def run_benchmark(root: Path, name: str, script: Path, extra_args: Sequence[str]
         raise RuntimeError(f"benchmark {name!r} exited with status {completed.returncode}")
     if not result.exists() or result.stat().st_mtime_ns == before:
         raise RuntimeError(f"benchmark {name!r} did not write {result}")
-    return json.loads(result.read_text())
+    try:
+        return json.loads(result.read_text())
+    except json.JSONDecodeError as error:
+        raise RuntimeError(f"benchmark {name!r} wrote {result}, which is not JSON ({error})") from error
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -65,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, script in chosen.items():
         try:
             results = run_benchmark(args.root, name, script, args.script_args)
-        except (RuntimeError, json.JSONDecodeError) as error:
+        except RuntimeError as error:
             print(f"icl bench: {error}", file=sys.stderr)
             failures += 1
             continue

@@ -27,9 +27,24 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _resolve(target: str) -> Callable[[Sequence[str] | None], int | None]:
+class CommandUnavailable(RuntimeError):
+    """A subcommand whose module (or its ``main``) is not installed."""
+
+
+def _resolve(name: str) -> Callable[[Sequence[str] | None], int | None]:
+    """The ``main`` of subcommand ``name``; :class:`CommandUnavailable` if it is not installed."""
+    target = SUBCOMMANDS[name][0]
     module_name, function_name = target.split(":")
-    return getattr(importlib.import_module(module_name), function_name)
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if error.name is None or not (module_name + ".").startswith(error.name + "."):
+            raise  # the module exists but one of its imports is missing: show that as it is
+        raise CommandUnavailable(f"command {name!r} is not available: module {module_name} is not installed") from error
+    main_function = getattr(module, function_name, None)
+    if not callable(main_function):
+        raise CommandUnavailable(f"command {name!r} is not available: {target} is not defined")
+    return main_function
 
 
 def _usage() -> str:
@@ -50,7 +65,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         print(f"icl: unknown command {name!r}; choose one of: {', '.join(SUBCOMMANDS)}", file=sys.stderr)
         return 2
-    result = _resolve(SUBCOMMANDS[name][0])(rest)
+    try:
+        command_main = _resolve(name)
+    except CommandUnavailable as error:
+        print(f"icl: {error}", file=sys.stderr)
+        return 2
+    result = command_main(rest)
     return int(result or 0)
 
 

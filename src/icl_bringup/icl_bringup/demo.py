@@ -2,7 +2,8 @@
 
 For each layout it prints each subtask as it completes, with the step count, and saves a picture
 (camera frames beside a top-down map with the path) as ``OUT/oracle_<layout>.png``. Exit status
-0 when every layout succeeded.
+0 when every layout succeeded, 1 when the oracle failed somewhere, 2 for bad arguments (an
+instruction that does not parse or names an object a layout lacks, a bad image size or folder).
 """
 from __future__ import annotations
 
@@ -27,11 +28,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--image-size", type=int, default=160)
     parser.add_argument("--seed", type=int, default=0, help="episode seed (start pose)")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        print(f"icl demo: cannot write pictures to {args.out}: {error.strerror or error}", file=sys.stderr)
+        return 2
     failures = []
     for layout in args.layouts:
         started = time.perf_counter()
-        env = ICLKitchenEnv(layout=layout, instruction=args.instruction, image_size=args.image_size)
-        frames, log, success = record_oracle_episode(env, args.seed)
+        env = None
+        try:  # an instruction that does not parse, an object this layout lacks, a bad image size
+            env = ICLKitchenEnv(layout=layout, instruction=args.instruction, image_size=args.image_size)
+            frames, log, success = record_oracle_episode(env, args.seed)
+        except ValueError as error:
+            print(f"icl demo: layout {layout!r}: {error}", file=sys.stderr)
+            if env is not None:
+                env.close()
+            return 2
         steps = len(frames) - 1
         print(f"[{layout}] {args.instruction!r} from {frames[0].pose}:")
         print("\n".join(f"  {line}" for line in log))

@@ -17,8 +17,10 @@ from typing import Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
 
 from icl_instruction_node.instruction_node import InstructionNodeConfig
@@ -49,6 +51,16 @@ def _positive_seconds(value: str) -> float:
     return seconds
 
 
+def _topic_name(value: str) -> str:
+    """argparse type of the ``--*-topic`` options: a valid ROS 2 topic name."""
+    try:
+        validate_topic_name(value)
+    except InvalidTopicNameException as error:
+        reason = str(error).splitlines()[0].removeprefix("Invalid topic name: ").rstrip(":")
+        raise argparse.ArgumentTypeError(f"bad topic name {value!r}: {reason}") from error
+    return value
+
+
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     topics = InstructionNodeConfig()
     parser = argparse.ArgumentParser(
@@ -56,9 +68,9 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("instruction", help="the instruction text (quote it)")
     parser.add_argument("--timeout", type=_positive_seconds, default=10.0, help="seconds to wait in all (default 10)")
-    parser.add_argument("--instruction-topic", default=topics.instruction_topic)
-    parser.add_argument("--stages-topic", default=topics.stages_topic)
-    parser.add_argument("--error-topic", default=topics.error_topic)
+    parser.add_argument("--instruction-topic", type=_topic_name, default=topics.instruction_topic)
+    parser.add_argument("--stages-topic", type=_topic_name, default=topics.stages_topic)
+    parser.add_argument("--error-topic", type=_topic_name, default=topics.error_topic)
     add_output_options(parser)
     return parser.parse_args(argv)
 

@@ -191,26 +191,35 @@ def iter_records(path: str | Path) -> Iterator[RecordedMessage]:
     """Every message of ``path`` in file order; a file cut off by a crash yields its whole chunks.
 
     The records are read front to back (no summary needed), so a recording whose writer was
-    killed is read up to its last complete record; a damaged tail ends the iteration.
+    killed is read up to its last complete record; a damaged tail ends the iteration. A file
+    that does not even start like an MCAP file, or a message on a channel that was never
+    defined, raises ValueError naming the file.
     """
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     with open(path, "rb") as stream:
         reader = StreamReader(stream, skip_magic=False, emit_chunks=False, validate_crcs=True)
         records = iter(reader.records)
+        started = False
         while True:
             try:
                 record = next(records)
             except StopIteration:
                 return
-            except (McapError, EOFError, ValueError, struct.error):
+            except (McapError, EOFError, ValueError, struct.error) as error:
+                if not started:
+                    raise ValueError(f"{path} is not an MCAP recording ({str(error) or 'it ends before its first record'})") from error
                 return  # a truncated tail: everything before it has been yielded
+            started = True
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Message):
-                channel = channels[record.channel_id]
+                channel = channels.get(record.channel_id)
+                if channel is None or channel.schema_id not in schemas:
+                    raise ValueError(f"{path} is damaged: a message on channel {record.channel_id}, "
+                                     f"which the file does not define before it")
                 yield RecordedMessage(
                     topic=channel.topic,
                     type_name=schemas[channel.schema_id].name,

@@ -16,22 +16,13 @@ from typing import Sequence
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 
 from icl_bringup.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions, message_class
-from icl_instruction_node.ros_common import spin_node
+from icl_instruction_node.ros_common import spin_node, without_ros_args
+from icl_instruction_node.topics import DESIGN_TOPICS
 
 #: The topics of the DESIGN.md graph (recorded when no topic is named).
-DEFAULT_TOPICS: tuple[str, ...] = (
-    "/camera/image_raw",
-    "/odom",
-    "/sim/state",
-    "/cmd_vel",
-    "/instruction",
-    "/instruction/stages",
-    "/policy/status",
-    "/training/progress",
-)
+DEFAULT_TOPICS: tuple[str, ...] = DESIGN_TOPICS
 #: Topics of the ROS infrastructure, left out by ``--all``.
 INFRASTRUCTURE_TOPICS = frozenset({"/rosout", "/parameter_events"})
 
@@ -97,7 +88,7 @@ class RecorderNode(Node):
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
-    """The recorder's command line (ROS arguments already removed)."""
+    """The recorder's command line; ROS arguments in ``argv`` are checked and left out."""
     parser = argparse.ArgumentParser(prog="icl record", description="Record ROS 2 topics to an MCAP file (profile ros2, CDR).")
     parser.add_argument("topics", nargs="*", help=f"topics to record (default: {' '.join(DEFAULT_TOPICS)})")
     parser.add_argument("-o", "--output", required=True, type=Path, help="MCAP file to write (must not exist)")
@@ -106,18 +97,28 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--chunk-size", type=int, default=1024 * 1024, help="bytes of messages per chunk (default 1 MiB)")
     parser.add_argument("--flush-interval", type=float, default=1.0, help="seconds after which an open chunk is closed and written (default 1)")
     parser.add_argument("--discovery-period", type=float, default=0.5, help="seconds between looks for new topics (default 0.5)")
-    args = parser.parse_args(argv)
-    if args.output.exists():
-        parser.error(f"output file {args.output} exists; choose a new name")
-    if args.flush_interval <= 0 or args.discovery_period <= 0:
-        parser.error("--flush-interval and --discovery-period must be positive")
+    try:
+        own_argv = without_ros_args(argv)
+    except ValueError as error:
+        parser.error(str(error))
+    args = parser.parse_args(own_argv)
+    try:
+        if args.output.exists():
+            parser.error(f"output file {args.output} exists; choose a new name")
+        if not args.output.parent.is_dir():
+            parser.error(f"output folder {args.output.parent} does not exist; create it or choose another -o")
+    except OSError as error:  # e.g. a name too long for the file system
+        parser.error(f"cannot use output file {args.output}: {error.strerror}")
+    for option in ("chunk_size", "flush_interval", "discovery_period"):
+        if not getattr(args, option) > 0:
+            parser.error(f"--{option.replace('_', '-')} must be positive, got {getattr(args, option)}")
     return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM, then finish the file (summary, footer)."""
     full_argv = list(sys.argv[1:] if argv is None else argv)
-    args = parse_args(remove_ros_args(["record", *full_argv])[1:])
+    args = parse_args(full_argv)
     try:
         writer = RecordingWriter(args.output, WriterOptions(chunk_size=args.chunk_size, compression=args.compression))
     except (OSError, ValueError) as error:

@@ -19,9 +19,9 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 
 from icl_bringup.mcap_io import RecordedMessage, iter_records, message_class
+from icl_instruction_node.ros_common import without_ros_args
 
 
 def _publisher_qos(durability: str) -> QoSProfile:
@@ -59,7 +59,7 @@ class ReplayNode(Node):
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
-    """The replay command line (ROS arguments already removed)."""
+    """The replay command line; ROS arguments in ``argv`` are checked and left out."""
     parser = argparse.ArgumentParser(prog="icl replay", description="Republish an MCAP recording with its timing.")
     parser.add_argument("recording", type=Path, help="MCAP file written by icl record (or ros2 bag -s mcap)")
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor: 2 plays twice as fast (default 1)")
@@ -67,12 +67,40 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--topics", nargs="+", help="replay only these topics")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
                         help="wait up to SECONDS until every topic has a subscriber before starting (default 0)")
-    args = parser.parse_args(argv)
+    try:
+        own_argv = without_ros_args(argv)
+    except ValueError as error:
+        parser.error(str(error))
+    args = parser.parse_args(own_argv)
     if not args.rate > 0:
         parser.error(f"--rate must be positive, got {args.rate}")
-    if not args.recording.is_file():
+    if not args.wait_for_subscribers >= 0:
+        parser.error(f"--wait-for-subscribers must be 0 or more seconds, got {args.wait_for_subscribers}")
+    try:
+        is_file = args.recording.is_file()
+    except OSError as error:  # e.g. a name too long for the file system
+        parser.error(f"cannot read recording {args.recording}: {error.strerror}")
+    if not is_file:
         parser.error(f"no such recording: {args.recording}")
     return args
+
+
+def load_messages(recording: Path, topics: Sequence[str] | None) -> list[RecordedMessage]:
+    """The messages of ``recording`` (only those on ``topics`` if given), in log-time order.
+
+    Raises ValueError when the file cannot be read as a recording, or holds nothing to replay
+    (naming the topics it does hold).
+    """
+    try:
+        everything = list(iter_records(recording))
+    except OSError as error:
+        raise ValueError(f"cannot read {recording}: {error.strerror or error}") from error
+    messages = [m for m in everything if topics is None or m.topic in topics]
+    if not messages:
+        held = sorted({m.topic for m in everything})
+        what = f"none on {', '.join(topics)}; it holds {', '.join(held)}" if held and topics else "no messages"
+        raise ValueError(f"{recording} holds nothing to replay ({what})")
+    return sorted(messages, key=lambda message: message.log_time_ns)
 
 
 class _StopFlag:
@@ -104,12 +132,12 @@ def _play(node: ReplayNode, executor: SingleThreadedExecutor, messages: Sequence
 def main(argv: Sequence[str] | None = None) -> int:
     """Replay the recording (once, or until stopped with ``--loop``)."""
     full_argv = list(sys.argv[1:] if argv is None else argv)
-    args = parse_args(remove_ros_args(["replay", *full_argv])[1:])
-    messages = [m for m in iter_records(args.recording) if args.topics is None or m.topic in args.topics]
-    if not messages:
-        print(f"icl replay: {args.recording} holds no messages to replay", file=sys.stderr)
+    args = parse_args(full_argv)
+    try:
+        messages = load_messages(args.recording, args.topics)
+    except ValueError as error:
+        print(f"icl replay: {error}", file=sys.stderr)
         return 1
-    messages.sort(key=lambda message: message.log_time_ns)
     stop = _StopFlag()
     rclpy.init(args=["replay", *full_argv], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:

@@ -15,9 +15,10 @@ from typing import Sequence
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from icl_instruction_node import topics
 from icl_instruction_node.parser import parse_instruction
 from icl_instruction_node.plan import InstructionError
-from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, declare_config, spin_node
+from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, declare_config, run_node
 
 NODE_NAME = "icl_instruction"
 
@@ -26,9 +27,9 @@ NODE_NAME = "icl_instruction"
 class InstructionNodeConfig:
     """The node's parameters (these defaults are the ROS parameter defaults)."""
 
-    instruction_topic: str = "/instruction"
-    stages_topic: str = "/instruction/stages"
-    error_topic: str = "/instruction/error"
+    instruction_topic: str = topics.INSTRUCTION_TOPIC
+    stages_topic: str = topics.STAGES_TOPIC
+    error_topic: str = topics.INSTRUCTION_ERROR_TOPIC
 
 
 def error_message(text: str, error: str) -> str:
@@ -58,5 +59,8 @@ class InstructionNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the node until SIGINT/SIGTERM (``ros2 run icl_instruction_node instruction_node``)."""
-    return spin_node(InstructionNode, argv)
+    """Run the node until SIGINT/SIGTERM (``ros2 run icl_instruction_node instruction_node``).
+
+    A bad parameter (wrong type, bad topic name) exits with status 2 and a message naming it.
+    """
+    return run_node(InstructionNode, "instruction_node", argv)

@@ -9,12 +9,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import signal
+import sys
 from typing import Callable, Sequence, TypeVar
 
 import rclpy
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 
 ConfigT = TypeVar("ConfigT")
 
@@ -69,14 +73,34 @@ def declare_config(node: Node, config_class: type[ConfigT]) -> ConfigT:
     return config
 
 
+def without_ros_args(argv: Sequence[str]) -> list[str]:
+    """``argv`` (no program name) without its ROS arguments (``--ros-args ... [--]``), for argparse.
+
+    ROS arguments that rcl cannot parse (e.g. a ``--params-file`` that is missing or not YAML)
+    raise ValueError saying so.
+    """
+    try:
+        return remove_ros_args(["program", *argv])[1:]
+    except _rclpy.RCLError as error:
+        raise ValueError(f"bad ROS arguments: {error}") from error
+
+
 def spin_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM, then shut down cleanly.
 
     If the node has an ``on_shutdown()`` method (e.g. to publish a zero Twist) it is called
-    before the node is destroyed, while the context is still valid.
+    before the node is destroyed, while the context is still valid. ROS arguments that rcl
+    cannot parse (e.g. a ``--params-file`` that is missing or not YAML) raise ValueError.
     """
-    rclpy.init(args=list(args) if args is not None else None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = make_node()
+    try:
+        rclpy.init(args=list(args) if args is not None else None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except _rclpy.RCLError as error:  # an unreadable --params-file, a -p without a value, ...
+        raise ValueError(f"bad ROS arguments: {error}") from error
+    try:
+        node = make_node()
+    except BaseException:
+        rclpy.try_shutdown()  # a node that cannot be built leaves no initialised context behind
+        raise
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     stop = {"requested": False}
@@ -100,3 +124,22 @@ def spin_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) 
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+#: What building a node from bad parameters raises: a value our config rejects (ValueError), a
+#: parameter of the wrong type (ParameterException) or a bad topic/service name.
+BAD_CONFIG_ERRORS: tuple[type[Exception], ...] = (ValueError, ParameterException, NameValidationException)
+
+
+def run_node(make_node: Callable[[], Node], program: str, argv: Sequence[str] | None = None) -> int:
+    """:func:`spin_node` for a node's ``main``: a bad parameter is one line on stderr and exit 2.
+
+    ``argv`` are the arguments after the program name (``None``: ``sys.argv[1:]``), e.g.
+    ``["--ros-args", "-p", "layout:=galley"]``; the message starts with ``program``.
+    """
+    args = [program, *(sys.argv[1:] if argv is None else argv)]
+    try:
+        return spin_node(make_node, args)
+    except BAD_CONFIG_ERRORS as error:
+        print(f"{program}: {error}", file=sys.stderr)
+        return 2

@@ -16,11 +16,10 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from icl_sim_node.env import ICLKitchenEnv  # noqa: E402
 from icl_sim_node.layouts import HEADING_STEPS, WALL  # noqa: E402
 from icl_sim_node.objects import COLOURS, FLOOR_RGBA  # noqa: E402
-from icl_sim_node.world import Action, KitchenWorld, Pose  # noqa: E402
+from icl_sim_node.world import ACTION_NAMES, KitchenWorld, Pose  # noqa: E402
 
 WALL_COLOUR = (0.3, 0.3, 0.3)
 MAX_FRAMES = 12
-ACTION_NAMES: dict[int, str] = {a.value: a.name.lower() for a in Action}
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
+from icl_instruction_node import topics
 from icl_sim_node.objects import CELL_SIZE
 from icl_sim_node.scene import cell_centre
 from icl_sim_node.tasks import RewardConfig
@@ -52,13 +53,13 @@ class SimNodeConfig:
     #: finite Twist components beyond these are clamped (m/s, rad/s)
     max_linear_speed: float = 1.0
     max_angular_speed: float = 2.0 * math.pi
-    camera_topic: str = "/camera/image_raw"
-    odom_topic: str = "/odom"
-    state_topic: str = "/sim/state"
-    cmd_vel_topic: str = "/cmd_vel"
-    stages_topic: str = "/instruction/stages"
-    gripper_service: str = "/gripper"
-    reset_service: str = "/sim/reset"
+    camera_topic: str = topics.CAMERA_TOPIC
+    odom_topic: str = topics.ODOM_TOPIC
+    state_topic: str = topics.SIM_STATE_TOPIC
+    cmd_vel_topic: str = topics.CMD_VEL_TOPIC
+    stages_topic: str = topics.STAGES_TOPIC
+    gripper_service: str = topics.GRIPPER_SERVICE
+    reset_service: str = topics.SIM_RESET_SERVICE
 
     def __post_init__(self) -> None:
         if self.motion_mode not in MOTION_MODES:

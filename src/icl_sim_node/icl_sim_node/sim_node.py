@@ -17,13 +17,12 @@ from typing import Any, Sequence
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
-from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, declare_config, spin_node
+from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, declare_config, run_node
 from icl_sim_node.sim_bridge import SimNodeConfig, TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
 from icl_sim_node.sim_session import WHOLE_PLAN, SimSession
 from icl_sim_node.world import KitchenWorld, WorldConfig
@@ -152,12 +151,7 @@ class SimNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the sim node until SIGINT/SIGTERM; a bad parameter exits with status 2 and says which."""
-    args = list(sys.argv) if argv is None else ["sim_node", *argv]
-    try:
-        return spin_node(SimNode, args)
-    except (ValueError, ParameterException, NameValidationException) as error:
-        print(f"sim_node: {error}", file=sys.stderr)
-        return 2
+    return run_node(SimNode, "sim_node", argv)
 
 
 if __name__ == "__main__":

@@ -46,13 +46,14 @@ class Action(IntEnum):
     PLACE = 4
 
 
-ACTION_HELP = ", ".join(f"{a.value} {a.name.lower()}" for a in Action)
+#: Action id -> lower-case name ("forward", "left", "right", "pick", "place").
+ACTION_NAMES: dict[int, str] = {a.value: a.name.lower() for a in Action}
 
 
 def check_action(action: int, n_actions: int = len(Action)) -> int:
     """``action`` as an int if it is one of the first ``n_actions`` actions, else ValueError."""
     if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) or not 0 <= action < n_actions:
-        allowed = ", ".join(f"{a.value} {a.name.lower()}" for a in list(Action)[:n_actions])
+        allowed = ", ".join(f"{value} {ACTION_NAMES[value]}" for value in range(n_actions))
         raise ValueError(f"action {action!r} is not allowed; allowed: {allowed}")
     return int(action)
 

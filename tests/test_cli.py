@@ -1,0 +1,76 @@
+"""The ``icl`` dispatcher: help, unknown and unavailable commands, dispatch to a module's main."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from icl_bringup import cli
+
+ICL = str(Path(sys.executable).parent / "icl")
+
+
+@pytest.mark.parametrize("argv", [[], ["--help"], ["-h"], ["help"]])
+def test_help_lists_every_command_with_its_description(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: icl <command>")
+    listed = {line.split()[0]: line.split(None, 1)[1] for line in out.splitlines() if line.startswith("  ")}
+    assert listed == {name: description for name, (_, description) in cli.SUBCOMMANDS.items()}
+
+
+def test_the_design_md_commands_are_all_there() -> None:
+    assert set(cli.SUBCOMMANDS) == {"sim", "instruction", "policy", "train", "evaluate", "pretrain-encoder", "parse",
+                                    "instruct", "record", "replay", "demo", "experiments", "bench"}
+
+
+def test_icl_help_from_the_console_script_imports_no_job_module() -> None:
+    result = subprocess.run([ICL, "--help"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and "commands:" in result.stdout and result.stderr == ""
+    probe = "import sys; from icl_bringup import cli; cli.main(['--help']); print(sorted(m for m in ('torch', 'rclpy', 'pybullet') if m in sys.modules))"
+    imported = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert imported.stdout.splitlines()[-1] == "[]", imported.stderr
+
+
+@pytest.mark.parametrize("name", ["bogus", "--verbose", "Parse", ""])
+def test_an_unknown_command_exits_2_naming_it_and_the_choices(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main([name, "x"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith(f"icl: unknown command {name!r}; choose one of: ")
+    assert all(command in captured.err for command in cli.SUBCOMMANDS)
+
+
+def test_a_command_whose_module_is_not_installed_is_a_clear_error(monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(cli.SUBCOMMANDS, "ghost", ("icl_bringup.no_such_module:main", "missing"))
+    monkeypatch.setitem(cli.SUBCOMMANDS, "hollow", ("icl_bringup.cli:no_such_function", "missing main"))
+    assert cli.main(["ghost"]) == 2
+    assert capsys.readouterr().err == "icl: command 'ghost' is not available: module icl_bringup.no_such_module is not installed\n"
+    assert cli.main(["hollow"]) == 2
+    assert "icl_bringup.cli:no_such_function is not defined" in capsys.readouterr().err
+
+
+def test_a_missing_import_inside_an_installed_module_is_not_hidden(monkeypatch: pytest.MonkeyPatch) -> None:
+    def failing_import(name: str):
+        raise ModuleNotFoundError("No module named 'some_dependency'", name="some_dependency")
+
+    monkeypatch.setitem(cli.SUBCOMMANDS, "broken", ("icl_test_broken:main", "imports a missing dependency"))
+    monkeypatch.setattr(cli.importlib, "import_module", failing_import)
+    with pytest.raises(ModuleNotFoundError, match="some_dependency"):
+        cli.main(["broken"])
+
+
+def test_arguments_and_exit_status_go_through_to_the_command(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[list[str]] = []
+    module = types.ModuleType("icl_test_command")
+    module.main = lambda argv: seen.append(list(argv)) or 3
+    monkeypatch.setitem(sys.modules, "icl_test_command", module)
+    monkeypatch.setitem(cli.SUBCOMMANDS, "probe", ("icl_test_command:main", "a test command"))
+    assert cli.main(["probe", "--flag", "value"]) == 3
+    assert seen == [["--flag", "value"]]
+    module.main = lambda argv: None
+    assert cli.main(["probe"]) == 0
