@@ -1,6 +1,7 @@
 """The ``icl`` dispatcher: help, unknown and unavailable commands, dispatch to a module's main."""
 from __future__ import annotations
 
+import importlib
 import subprocess
 import sys
 import types
@@ -23,8 +24,15 @@ def test_help_lists_every_command_with_its_description(argv: list[str], capsys: 
 
 
 def test_the_design_md_commands_are_all_there() -> None:
-    assert set(cli.SUBCOMMANDS) == {"sim", "instruction", "policy", "train", "evaluate", "pretrain-encoder", "parse",
-                                    "instruct", "record", "replay", "demo", "experiments", "bench"}
+    design_md = {"sim", "instruction", "policy", "train", "evaluate", "pretrain-encoder", "parse",
+                 "instruct", "record", "replay", "demo", "experiments", "bench"}
+    assert set(cli.SUBCOMMANDS) == design_md | {"oracle-demo"}
+
+
+def test_every_subcommand_resolves_to_a_function() -> None:
+    for name, (target, _) in cli.SUBCOMMANDS.items():
+        module_name, function_name = target.split(":")
+        assert callable(getattr(importlib.import_module(module_name), function_name)), name
 
 
 def test_icl_help_from_the_console_script_imports_no_job_module() -> None:

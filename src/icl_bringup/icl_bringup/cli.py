@@ -21,7 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "instruct": ("icl_bringup.instruct:main", "publish an instruction and print the plan that comes back"),
     "record": ("icl_bringup.recorder:main", "record topics to an MCAP file"),
     "replay": ("icl_bringup.replay:main", "republish an MCAP recording with its timing"),
-    "demo": ("icl_bringup.demo:main", "run the whole graph on the paper's example instruction"),
+    "demo": ("icl_bringup.graph_demo:main", "run the whole graph on the paper's example instruction"),
+    "oracle-demo": ("icl_bringup.demo:main", "run the oracle through the paper's example in every layout (no ROS)"),
     "experiments": ("icl_policy_node.experiments:main", "run the paper's experiments (baseline, rewards, sensitivity)"),
     "bench": ("icl_bringup.bench:main", "run a benchmark from bench/ and write its JSON"),
 }

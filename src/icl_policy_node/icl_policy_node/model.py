@@ -1,0 +1,94 @@
+"""The Multimodal DQN (MDQN): frozen image features + instruction tokens -> one Q-value per action.
+
+E_text = LSTM(GloVe embeddings of the tokens) (hidden 64); E_concat = [E_image, E_text];
+three fully connected ReLU layers (640, 512, 256); a dueling head with one value output and one
+advantage output per action (the paper's "3-5 policy outputs and a single value output"):
+Q(s, a) = V(s) + A(s, a) - mean_a A(s, a). The head grows between curriculum stages
+(:meth:`MultimodalQNetwork.grow_actions`), keeping the trained rows.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence
+
+PAD_ID = 0  # the vocabulary's padding id (icl_instruction_node.tokenizer.Vocabulary.PAD_ID)
+
+
+class MultimodalQNetwork(nn.Module):
+    """Q(features, tokens) for ``n_actions`` actions; see the module docstring for the layers."""
+
+    def __init__(self, feature_dim: int, embedding_matrix: np.ndarray, n_actions: int,
+                 lstm_hidden: int = 64, hidden_sizes: Sequence[int] = (640, 512, 256)) -> None:
+        super().__init__()
+        if embedding_matrix.ndim != 2 or embedding_matrix.shape[0] < 2:
+            raise ValueError(f"embedding_matrix must be (vocabulary size >= 2, dim), got {embedding_matrix.shape}")
+        if n_actions < 1 or feature_dim < 1:
+            raise ValueError(f"n_actions and feature_dim must be >= 1, got {n_actions} and {feature_dim}")
+        vocab_size, embedding_dim = embedding_matrix.shape
+        self.embedding = nn.Embedding(vocab_size, embedding_dim, padding_idx=PAD_ID)
+        with torch.no_grad():
+            self.embedding.weight.copy_(torch.as_tensor(embedding_matrix, dtype=torch.float32))
+        self.lstm = nn.LSTM(embedding_dim, lstm_hidden, batch_first=True)
+        layers: list[nn.Module] = []
+        width = feature_dim + lstm_hidden
+        for size in hidden_sizes:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            width = size
+        self.trunk = nn.Sequential(*layers)
+        self.value = nn.Linear(width, 1)
+        self.advantage = nn.Linear(width, n_actions)
+
+    @property
+    def n_actions(self) -> int:
+        """How many actions the head has now."""
+        return self.advantage.out_features
+
+    def encode_text(self, tokens: torch.Tensor) -> torch.Tensor:
+        """E_text: the LSTM's last hidden state over the non-padding tokens (B x T int64 -> B x hidden)."""
+        lengths = (tokens != PAD_ID).sum(dim=1).clamp(min=1).cpu()
+        packed = pack_padded_sequence(self.embedding(tokens), lengths, batch_first=True, enforce_sorted=False)
+        _, (hidden, _) = self.lstm(packed)
+        return hidden[-1]
+
+    def forward(self, features: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        """Q-values (B x n_actions) for image features (B x D float) and tokens (B x T int64).
+
+        Instructions repeat a lot within a batch, so the LSTM runs once per distinct instruction.
+        """
+        unique_tokens, inverse = torch.unique(tokens, dim=0, return_inverse=True)
+        text = self.encode_text(unique_tokens)[inverse]
+        hidden = self.trunk(torch.cat([features, text], dim=1))
+        advantage = self.advantage(hidden)
+        return self.value(hidden) + advantage - advantage.mean(dim=1, keepdim=True)
+
+    def grow_actions(self, n_actions: int) -> None:
+        """Grow the advantage head to ``n_actions`` outputs, keeping the trained rows of the old ones."""
+        old = self.advantage
+        if n_actions < old.out_features:
+            raise ValueError(f"the action head can only grow: has {old.out_features}, asked for {n_actions}")
+        if n_actions == old.out_features:
+            return
+        grown = nn.Linear(old.in_features, n_actions).to(old.weight.device)
+        with torch.no_grad():
+            grown.weight[: old.out_features] = old.weight
+            grown.bias[: old.out_features] = old.bias
+        self.advantage = grown
+
+
+def build_q_network(feature_dim: int, embedding_matrix: np.ndarray, n_actions: int,
+                    lstm_hidden: int = 64, hidden_sizes: Sequence[int] = (640, 512, 256)) -> MultimodalQNetwork:
+    """The one factory for online and target networks (same architecture, fresh weights)."""
+    return MultimodalQNetwork(feature_dim, embedding_matrix, n_actions, lstm_hidden, tuple(hidden_sizes))
+
+
+def make_target(online: MultimodalQNetwork) -> MultimodalQNetwork:
+    """A target network: a copy of ``online`` without gradients (synced by the DQN learner)."""
+    target = copy.deepcopy(online)
+    for parameter in target.parameters():
+        parameter.requires_grad_(False)
+    return target.eval()

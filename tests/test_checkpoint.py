@@ -1,0 +1,120 @@
+"""Checkpoints: round trip, atomic writes, and clear errors for foreign, old, corrupt or hostile files."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from icl_instruction_node.tokenizer import build_vocabulary
+from icl_sim_node.tasks import PAPER_PLAN
+from icl_policy_node.checkpoint import (FORMAT_VERSION, Checkpoint, CheckpointError, export_policy, load_checkpoint,
+                                        save_checkpoint)
+from icl_policy_node.config import TrainConfig
+from icl_policy_node.encoders import SimCNN
+from icl_policy_node.model import build_q_network
+
+
+def make_checkpoint(n_actions: int = 5, stage: int = 3, config: TrainConfig | None = None) -> Checkpoint:
+    """A checkpoint of an untrained MDQN for the paper's plan (seeded)."""
+    torch.manual_seed(0)
+    config = config or TrainConfig(layout="tiny", image_size=64)
+    vocabulary = build_vocabulary(PAPER_PLAN.stages)
+    encoder = SimCNN()
+    network = build_q_network(SimCNN.feature_dim, vocabulary.embedding_matrix(), n_actions)
+    return Checkpoint(config, vocabulary.to_dict(), PAPER_PLAN.to_dict(), stage, n_actions, "sim",
+                      encoder.state_dict(), network.state_dict(), {"progress": '{"episodes": 3}'})
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    original = make_checkpoint()
+    path = save_checkpoint(tmp_path / "sub" / "model.pt", original)
+    loaded = load_checkpoint(path)
+    assert loaded.config == original.config
+    assert loaded.vocabulary == original.vocabulary and loaded.plan == original.plan
+    assert (loaded.stage, loaded.n_actions, loaded.encoder_name) == (3, 5, "sim")
+    assert loaded.training_state == original.training_state
+    for key, value in original.model_state.items():
+        assert torch.equal(loaded.model_state[key], value)
+    for key, value in original.encoder_state.items():
+        assert torch.equal(loaded.encoder_state[key], value)
+    assert [p.name for p in path.parent.iterdir()] == ["model.pt"]  # no temp file left behind
+
+
+def test_saving_again_replaces_the_file_whole(tmp_path: Path) -> None:
+    path = tmp_path / "latest.pt"
+    save_checkpoint(path, make_checkpoint(stage=1))
+    save_checkpoint(path, make_checkpoint(stage=2))
+    assert load_checkpoint(path).stage == 2
+    assert len(list(tmp_path.iterdir())) == 1
+
+
+def test_other_format_version_is_a_clear_error(tmp_path: Path) -> None:
+    path = save_checkpoint(tmp_path / "model.pt", make_checkpoint())
+    payload = torch.load(path, weights_only=True)
+    payload["format_version"] = FORMAT_VERSION + 1
+    torch.save(payload, path)
+    expected = f"format version {FORMAT_VERSION + 1}; this icl-ros reads version {FORMAT_VERSION}"
+    with pytest.raises(CheckpointError, match=expected):
+        load_checkpoint(path)
+
+
+def test_truncated_and_corrupt_files_are_clear_errors(tmp_path: Path) -> None:
+    path = save_checkpoint(tmp_path / "model.pt", make_checkpoint())
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        load_checkpoint(path)
+    path.write_bytes(b"\x00garbage" * 100)
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        load_checkpoint(path)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_a_plain_state_dict_is_not_a_checkpoint(tmp_path: Path) -> None:
+    path = tmp_path / "weights.pt"
+    torch.save(SimCNN().state_dict(), path)
+    with pytest.raises(CheckpointError, match="is not an icl-mdqn checkpoint"):
+        load_checkpoint(path)
+
+
+class _Hostile:
+    """Pickles into a call that would create a file when unpickled without weights_only."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple:
+        return (Path.touch, (self.marker,))
+
+
+def test_loading_never_runs_code_from_the_file(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+    path = tmp_path / "hostile.pt"
+    torch.save({"format": "icl-mdqn", "format_version": FORMAT_VERSION, "payload": _Hostile(marker)}, path)
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        load_checkpoint(path)
+    assert not marker.exists()
+
+
+def test_malformed_fields_are_clear_errors(tmp_path: Path) -> None:
+    path = save_checkpoint(tmp_path / "model.pt", make_checkpoint())
+    payload = torch.load(path, weights_only=True)
+    payload["config"] = '{"no_such_field": 1}'
+    torch.save(payload, path)
+    with pytest.raises(CheckpointError, match="malformed.*no_such_field"):
+        load_checkpoint(path)
+
+
+def test_exported_policy_drops_only_the_training_state(tmp_path: Path) -> None:
+    original = make_checkpoint()
+    original.training_state["learner"] = {"online": {"w": torch.zeros(1000, 100)}}
+    source = save_checkpoint(tmp_path / "model.pt", original)
+    exported = export_policy(source, tmp_path / "shipped" / "policy.pt")
+    loaded = load_checkpoint(exported)
+    assert loaded.training_state == {}
+    assert exported.stat().st_size < source.stat().st_size
+    for key, value in original.model_state.items():
+        assert torch.equal(loaded.model_state[key], value)
+    assert (loaded.stage, loaded.n_actions, loaded.config) == (original.stage, original.n_actions, original.config)

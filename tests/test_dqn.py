@@ -1,0 +1,122 @@
+"""Double-DQN targets, the Huber TD update, target sync, NaN handling, epsilon-greedy."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from icl_policy_node.dqn import DQNLearner, NonFiniteLossError, double_dqn_targets
+from icl_policy_node.model import build_q_network
+from icl_policy_node.replay import Batch
+
+FEATURE_DIM = 8
+
+
+def test_double_dqn_target_by_hand() -> None:
+    rewards = torch.tensor([1.0, -0.05, 5.0])
+    discounts = torch.tensor([0.9, 0.9**3, 0.0])  # one step, three steps (n-step), terminal
+    next_q_online = torch.tensor([[0.1, 0.9, 0.3], [2.0, 1.0, 0.0], [0.0, 0.0, 7.0]])
+    next_q_target = torch.tensor([[4.0, 2.0, 8.0], [3.0, 6.0, 1.0], [9.0, 9.0, 9.0]])
+    # online picks actions 1, 0, 2; the target network values them: 2.0, 3.0, (terminal)
+    expected = torch.tensor([1.0 + 0.9 * 2.0, -0.05 + 0.729 * 3.0, 5.0])
+    torch.testing.assert_close(double_dqn_targets(rewards, discounts, next_q_online, next_q_target), expected)
+
+
+def make_learner(**kwargs: object) -> DQNLearner:
+    torch.manual_seed(0)
+    embedding = np.random.default_rng(0).normal(size=(10, 50)).astype(np.float32)
+    return DQNLearner(build_q_network(FEATURE_DIM, embedding, 3), **kwargs)
+
+
+def make_batch(size: int = 16, seed: int = 0) -> Batch:
+    rng = np.random.default_rng(seed)
+    return Batch(rng.normal(size=(size, FEATURE_DIM)).astype(np.float32), rng.integers(1, 10, (size, 5)),
+                 rng.integers(0, 3, size), rng.normal(size=size).astype(np.float32),
+                 rng.normal(size=(size, FEATURE_DIM)).astype(np.float32),
+                 0.9 * (rng.random(size) < 0.7).astype(np.float32))
+
+
+def test_loss_is_huber_of_the_double_dqn_error() -> None:
+    learner = make_learner()
+    batch = make_batch()
+    with torch.no_grad():
+        features, next_features = torch.from_numpy(batch.features), torch.from_numpy(batch.next_features)
+        tokens = torch.from_numpy(batch.tokens)
+        q = learner.online(features, tokens).gather(1, torch.from_numpy(batch.actions)[:, None]).squeeze(1)
+        targets = double_dqn_targets(torch.from_numpy(batch.rewards), torch.from_numpy(batch.discounts),
+                                     learner.online(next_features, tokens), learner.target(next_features, tokens))
+        expected = torch.nn.functional.huber_loss(q, targets, delta=1.0)
+    torch.testing.assert_close(learner.td_loss(batch), expected)
+
+
+def test_updates_fit_a_fixed_batch_and_sync_the_target() -> None:
+    learner = make_learner(optimizer="adam", learning_rate=1e-3, target_sync_updates=5)
+    batch = make_batch()
+    first = learner.update(batch)
+    for _ in range(3):
+        learner.update(batch)
+    online_weight = learner.online.value.weight.detach().clone()
+    assert not torch.equal(learner.target.value.weight, online_weight)
+    learner.update(batch)  # the 5th update syncs
+    assert learner.updates == 5
+    torch.testing.assert_close(learner.target.value.weight, learner.online.value.weight)
+    for _ in range(60):
+        last = learner.update(batch)
+    assert last < 0.5 * first
+
+
+def gradient_norm(learner: DQNLearner) -> float:
+    return float(torch.sqrt(sum((p.grad ** 2).sum() for p in learner.online.parameters() if p.grad is not None)))
+
+
+def test_gradients_are_clipped() -> None:
+    batch = make_batch()
+    unclipped = make_learner(grad_clip=1e9)
+    unclipped.update(batch)
+    assert gradient_norm(unclipped) > 0.05
+    clipped = make_learner(grad_clip=0.05)
+    clipped.update(batch)  # the gradient left on the parameters is the clipped one
+    assert gradient_norm(clipped) == pytest.approx(0.05, rel=1e-3)
+
+
+def test_nan_loss_raises_and_changes_nothing() -> None:
+    learner = make_learner()
+    batch = make_batch()
+    poisoned = Batch(batch.features, batch.tokens, batch.actions, np.full_like(batch.rewards, np.nan),
+                     batch.next_features, batch.discounts)
+    before = {k: v.clone() for k, v in learner.online.state_dict().items()}
+    with pytest.raises(NonFiniteLossError, match="TD loss is nan"):
+        learner.update(poisoned)
+    for key, value in learner.online.state_dict().items():
+        assert torch.equal(value, before[key])
+    assert learner.updates == 0
+
+
+def test_growing_keeps_online_and_target_in_step() -> None:
+    learner = make_learner()
+    learner.grow_actions(5)
+    assert learner.online.n_actions == learner.target.n_actions == 5
+    batch = make_batch()
+    learner.update(Batch(batch.features, batch.tokens, np.full_like(batch.actions, 4), batch.rewards,
+                         batch.next_features, batch.discounts))
+
+
+def test_epsilon_greedy() -> None:
+    learner = make_learner()
+    batch = make_batch(200)
+    greedy = learner.q_values(batch.features, batch.tokens).argmax(axis=1)
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(learner.act(batch.features, batch.tokens, 0.0, rng), greedy)
+    random_actions = learner.act(batch.features, batch.tokens, 1.0, rng)
+    assert set(random_actions.tolist()) == {0, 1, 2}
+    assert (random_actions != greedy).mean() > 0.4
+
+
+def test_state_dict_round_trip() -> None:
+    learner = make_learner(optimizer="adam")
+    learner.update(make_batch())
+    copy = make_learner(optimizer="adam")
+    copy.load_state_dict(learner.state_dict())
+    batch = make_batch(seed=1)
+    assert copy.updates == 1
+    assert learner.update(batch) == pytest.approx(copy.update(batch))

@@ -1,0 +1,88 @@
+"""``icl evaluate``: seeded greedy episodes -> success, SPL against the oracle, per-object table, JSON."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from icl_sim_node.oracle import shortest_actions
+from icl_sim_node.world import KitchenWorld, WorldConfig
+from icl_policy_node import evaluate as evaluate_module
+from icl_policy_node.backend import InProcessBackend, split_start_poses
+from icl_policy_node.checkpoint import save_checkpoint
+from icl_policy_node.config import TrainConfig
+from icl_policy_node.policy import Policy
+from test_checkpoint import make_checkpoint
+
+CONFIG = TrainConfig(layout="tiny", image_size=64, objects=("bread", "vase"), maxtime=30)
+
+
+@pytest.fixture
+def checkpoint_path(tmp_path: Path) -> Path:
+    return save_checkpoint(tmp_path / "model.pt", make_checkpoint(n_actions=4, stage=1, config=CONFIG))
+
+
+def test_held_out_poses_are_fixed_and_disjoint_from_training() -> None:
+    with KitchenWorld(WorldConfig(layout="tiny", image_size=64)) as world:
+        split = split_start_poses(world, 0.2)
+        again = split_start_poses(world, 0.2)
+        assert split == again
+        assert not set(split["train"]) & set(split["heldout"])
+        assert sorted(split["train"] + split["heldout"]) == split["all"] == sorted(world.free_poses())
+        assert len(split["heldout"]) == round(0.2 * len(split["all"]))
+
+
+def test_report_of_an_untrained_model(checkpoint_path: Path) -> None:
+    report = evaluate_module.evaluate(checkpoint_path, episodes=6, seed=1)
+    assert (report.layout, report.poses, report.stage, report.episodes) == ("tiny", "heldout", 2, 6)
+    assert report.stage_text == "find the bread, take it"
+    assert set(report.per_object) == {"bread", "vase"}
+    assert all(row["episodes"] == 3 for row in report.per_object.values())
+    assert 0.0 <= report.spl <= report.success_rate <= 1.0
+    assert 1 <= report.mean_length <= 30
+    assert evaluate_module.evaluate(checkpoint_path, episodes=6, seed=1) == report  # seeded
+    assert "bread" in report.table() and "SPL" in report.table()
+
+
+def test_an_oracle_policy_has_success_and_spl_one(checkpoint_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    backends: list[InProcessBackend] = []
+    original = InProcessBackend.from_config.__func__
+
+    def capture(cls: type, *args: object, **kwargs: object) -> InProcessBackend:
+        backend = original(cls, *args, **kwargs)
+        backends.append(backend)
+        return backend
+
+    def oracle_action(self: Policy, features: object, plan: object) -> tuple[int, list[float]]:
+        world = backends[0].world
+        world.set_state(backends[0].states[0])
+        progress = backends[0].verifiers[0].subtask_index
+        return shortest_actions(world, plan, progress)[0], []
+
+    monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))
+    monkeypatch.setattr(Policy, "act_features", oracle_action)
+    report = evaluate_module.evaluate(checkpoint_path, episodes=8, seed=0, stage=2)
+    assert report.success_rate == 1.0
+    assert report.spl == pytest.approx(1.0)
+
+
+def test_cli_prints_table_and_json(checkpoint_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "report.json"
+    assert evaluate_module.main([str(checkpoint_path), "--episodes", "2", "--stage", "1", "--objects", "vase",
+                                 "--poses", "train", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["stage"] == 1 and report["poses"] == "train" and list(report["per_object"]) == ["vase"]
+    assert "mean length" in capsys.readouterr().out
+
+
+def test_cli_bad_input_is_a_clear_error(checkpoint_path: Path, tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(checkpoint_path.read_bytes()[:100])
+    assert evaluate_module.main([str(broken)]) == 2
+    assert "corrupt or truncated" in capsys.readouterr().err
+    assert evaluate_module.main([str(checkpoint_path), "--objects", "spoon"]) == 2
+    assert "spoon" in capsys.readouterr().err
+    assert evaluate_module.main([str(checkpoint_path), "--stage", "7"]) == 2
+    assert "stage 7 out of range; this checkpoint's plan has stages 1..4" in capsys.readouterr().err

@@ -1,0 +1,158 @@
+"""End to end: instruction -> plan -> policy -> sim on the paper's example, and the ``icl demo`` runner.
+
+The success tests use the shipped checkpoint (``src/icl_policy_node/models/icl_paper_kitchen.pt``);
+they are skipped only while that file does not exist. They start the sim from the first seed of
+0..9 whose start pose the policy solves in process, and require the graph to take exactly the
+steps of that in-process rollout. The demo's signal handling is tested
+with the seconds-long training run of :mod:`policy_fixtures` (any checkpoint will do there).
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from std_msgs.msg import String
+
+from icl_bringup.mcap_io import iter_records
+from icl_instruction_node.ros_common import COMMAND_QOS
+from icl_policy_node.checkpoint import load_checkpoint
+from icl_policy_node.policy_loader import shipped_checkpoint_path
+from icl_sim_node.tasks import PAPER_INSTRUCTION
+from policy_fixtures import last_status, ros_args, start_graph, states_of, tiny_checkpoint  # noqa: F401  (a fixture)
+from ros_harness import NodeProcess, ros_environment, wait_for_subscribers
+
+SHIPPED = shipped_checkpoint_path()
+needs_shipped = pytest.mark.skipif(not SHIPPED.is_file(), reason=f"the shipped checkpoint {SHIPPED} is not there yet")
+#: Sim seeds (start poses) tried, in order, for the first one the shipped policy solves in process.
+SEEDS = range(10)
+
+
+def greedy_rollout(checkpoint: Path, seed: int, max_steps: int = 200) -> int | None:
+    """Steps the policy needs in process, from the start pose of a sim node with ``seed`` (None: no success)."""
+    from icl_instruction_node.parser import parse_instruction
+    from icl_policy_node.policy import Policy
+    from icl_sim_node.tasks import TaskVerifier
+    from icl_sim_node.world import KitchenWorld, WorldConfig
+
+    policy = Policy.from_checkpoint(checkpoint)
+    plan = parse_instruction(PAPER_INSTRUCTION)
+    config = WorldConfig(layout=policy.config.layout, image_size=policy.config.image_size, seed=seed)
+    with KitchenWorld(config) as world:
+        world.reset(seed=seed)  # what the sim node does at start
+        verifier = TaskVerifier(plan)
+        verifier.reset(world)
+        for step in range(1, max_steps + 1):
+            action, _ = policy.act(world.render(), plan.stages[-1])
+            event = verifier.update(world, world.step(action))
+            if event.done:
+                return step if event.success else None
+    return None
+
+
+@pytest.fixture(scope="module")
+def solved_start() -> tuple[int, int]:
+    """(seed, steps): the first sim seed whose start pose the shipped policy solves in process."""
+    for seed in SEEDS:
+        steps = greedy_rollout(SHIPPED, seed)
+        if steps is not None:
+            return seed, steps
+    pytest.fail(f"the shipped checkpoint solves the paper's example from none of the sim seeds {list(SEEDS)}")
+
+
+def demo_command(out: Path, domain_id: int, *args: str) -> list[str]:
+    """argv of the graph demo in this venv."""
+    return [sys.executable, "-m", "icl_bringup.graph_demo", "--out", str(out), "--domain-id", str(domain_id), *args]
+
+
+@needs_shipped
+@pytest.mark.timeout(240)
+def test_paper_instruction_succeeds_through_instruction_policy_and_sim_nodes(ros_domain, ros_client, solved_start):
+    seed, in_process_steps = solved_start
+    trained = load_checkpoint(SHIPPED).config
+    sim_args = ros_args(seed=seed, layout=trained.layout, image_size=trained.image_size)
+    with NodeProcess("sim_node", ros_domain, sim_args), NodeProcess("instruction_node", ros_domain), \
+            NodeProcess("policy_node", ros_domain) as policy:  # default checkpoint: the shipped one
+        received, _ = start_graph(ros_client)
+        instruction = ros_client.node.create_publisher(String, "/instruction", COMMAND_QOS)
+        ros_client.spin_until(lambda: last_status(received).get("checkpoint_loads") == 1, 90,
+                              "the policy to load the shipped checkpoint")
+        wait_for_subscribers(ros_client, instruction)
+        instruction.publish(String(data=PAPER_INSTRUCTION))
+
+        def task() -> dict:
+            states = [s for s in states_of(received["states"]) if s.get("task")]
+            return states[-1]["task"] if states else {}
+
+        ros_client.spin_until(lambda: task().get("done"), 120, "the task to end")
+        ros_client.spin_until(lambda: last_status(received).get("done"), 10, "the policy to stop")
+        assert task()["success"] and task()["subtask_index"] == 4, task()
+        status = last_status(received)
+        assert status["reason"] == "success", status
+        assert status["step"] == in_process_steps, "the graph takes the very steps of the in-process rollout"
+        assert policy.alive()
+
+
+@needs_shipped
+@pytest.mark.timeout(240)
+def test_demo_prints_each_stage_and_saves_the_recording_and_pictures(ros_domain, tmp_path, solved_start):
+    seed, in_process_steps = solved_start
+    result = subprocess.run(demo_command(tmp_path, ros_domain, "--seed", str(seed)), capture_output=True, text=True,
+                            timeout=220)
+    assert result.returncode == 0, result.stdout + result.stderr
+    stages = re.findall(r"stage (\d) done after +(\d+) steps", result.stdout)
+    assert [int(k) for k, _ in stages] == [1, 2, 3, 4]
+    assert [int(n) for _, n in stages] == sorted(int(n) for _, n in stages)
+    steps, oracle = map(int, re.search(r"(\d+) steps, oracle shortest path (\d+)", result.stdout).groups())
+    assert oracle <= steps == in_process_steps
+    topics = Counter(record.topic for record in iter_records(tmp_path / "run.mcap"))
+    assert topics["/cmd_vel"] > 0 and topics["/camera/image_raw"] >= steps and topics["/instruction/stages"] == 1
+    for picture in ("run.png", "oracle.png"):
+        assert (tmp_path / picture).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def children_of(pid: int) -> set[int]:
+    """Pids whose parent is ``pid`` (from /proc)."""
+    children = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                children.add(int(entry.name))
+    return children
+
+
+def test_demo_stops_every_node_it_started_when_terminated(ros_domain, tmp_path, tiny_checkpoint):
+    demo = subprocess.Popen(demo_command(tmp_path, ros_domain, "--checkpoint", str(tiny_checkpoint),
+                                         "--max-steps", "100000", "--timeout", "120"),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=ros_environment(ros_domain), start_new_session=True)
+    try:
+        lines = []
+        deadline = time.monotonic() + 120
+        while not any(line.startswith("plan:") for line in lines) and time.monotonic() < deadline:
+            lines.append(demo.stdout.readline())
+        nodes = children_of(demo.pid)
+        assert len(nodes) == 4, f"recorder, sim, instruction and policy; output: {''.join(lines)}"
+        demo.send_signal(signal.SIGTERM)
+        assert demo.wait(60) == 130, demo.stdout.read()
+        assert not [pid for pid in nodes if Path(f"/proc/{pid}").exists()], "a node outlived the demo"
+    finally:
+        if demo.poll() is None:
+            os.killpg(demo.pid, signal.SIGKILL)
+        demo.wait()
+
+
+def test_demo_rejects_a_missing_checkpoint_with_status_2(tmp_path):
+    result = subprocess.run(demo_command(tmp_path, 1, "--checkpoint", str(tmp_path / "none.pt")),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "does not exist" in result.stderr

@@ -1,0 +1,96 @@
+"""The MDQN: shapes, dueling head, head growth keeping trained rows, the shared factory."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from icl_policy_node.model import PAD_ID, build_q_network, make_target
+
+FEATURE_DIM = 12
+
+
+@pytest.fixture
+def embedding() -> np.ndarray:
+    return np.random.default_rng(0).normal(size=(20, 50)).astype(np.float32)
+
+
+def tokens(batch: int, length: int = 6) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(0)
+    ids = torch.randint(2, 20, (batch, length), generator=generator)
+    ids[:, 4:] = PAD_ID
+    return ids
+
+
+def test_layers_follow_the_paper(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 3)
+    linear = [m for m in net.trunk if isinstance(m, torch.nn.Linear)]
+    assert [m.out_features for m in linear] == [640, 512, 256]
+    assert linear[0].in_features == FEATURE_DIM + 64
+    assert net.lstm.hidden_size == 64
+    assert net.value.out_features == 1 and net.advantage.out_features == 3
+    np.testing.assert_allclose(net.embedding.weight.detach().numpy(), embedding)
+
+
+def test_q_values_have_one_column_per_action(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 4)
+    q = net(torch.randn(7, FEATURE_DIM), tokens(7))
+    assert q.shape == (7, 4)
+    assert torch.isfinite(q).all()
+
+
+def test_dueling_head_combines_value_and_mean_centred_advantage(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 3)
+    features, ids = torch.randn(5, FEATURE_DIM), tokens(5)
+    hidden = net.trunk(torch.cat([features, net.encode_text(ids)], dim=1))
+    advantage = net.advantage(hidden)
+    expected = net.value(hidden) + advantage - advantage.mean(dim=1, keepdim=True)
+    torch.testing.assert_close(net(features, ids), expected)
+
+
+def test_text_encoding_ignores_padding(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 3)
+    short = torch.tensor([[3, 4, 5, PAD_ID, PAD_ID]])
+    longer_padding = torch.tensor([[3, 4, 5, PAD_ID, PAD_ID, PAD_ID, PAD_ID]])
+    torch.testing.assert_close(net.encode_text(short), net.encode_text(longer_padding))
+    assert not torch.allclose(net.encode_text(short), net.encode_text(torch.tensor([[3, 4, 6, PAD_ID, PAD_ID]])))
+
+
+def test_growing_the_head_keeps_the_trained_rows(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 3)
+    old_weight = net.advantage.weight.detach().clone()
+    old_bias = net.advantage.bias.detach().clone()
+    features, ids = torch.randn(6, FEATURE_DIM), tokens(6)
+    old_q = net(features, ids).detach()
+    net.grow_actions(5)
+    assert net.n_actions == 5
+    torch.testing.assert_close(net.advantage.weight[:3].detach(), old_weight)
+    torch.testing.assert_close(net.advantage.bias[:3].detach(), old_bias)
+    new_q = net(features, ids).detach()
+    assert new_q.shape == (6, 5)
+    # the mean over actions changed, but the order of the old actions did not
+    differences = new_q[:, :3] - old_q
+    torch.testing.assert_close(differences, differences[:, :1].expand(-1, 3))
+    assert torch.equal(new_q[:, :3].argmax(dim=1), old_q.argmax(dim=1))
+
+
+def test_head_cannot_shrink(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 4)
+    with pytest.raises(ValueError, match="only grow: has 4, asked for 3"):
+        net.grow_actions(3)
+
+
+def test_online_and_target_come_from_one_factory(embedding: np.ndarray) -> None:
+    online = build_q_network(FEATURE_DIM, embedding, 3)
+    target = make_target(online)
+    features, ids = torch.randn(4, FEATURE_DIM), tokens(4)
+    torch.testing.assert_close(online(features, ids), target(features, ids))
+    assert not any(p.requires_grad for p in target.parameters())
+    assert type(target) is type(online)
+
+
+def test_bad_shapes_are_clear_errors(embedding: np.ndarray) -> None:
+    with pytest.raises(ValueError, match="n_actions and feature_dim must be >= 1"):
+        build_q_network(FEATURE_DIM, embedding, 0)
+    with pytest.raises(ValueError, match="embedding_matrix must be"):
+        build_q_network(FEATURE_DIM, np.zeros(5, dtype=np.float32), 3)

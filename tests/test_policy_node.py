@@ -1,0 +1,238 @@
+"""Policy node: its rclpy-free logic (frames, commands, episodes) and the node against a real sim node."""
+from __future__ import annotations
+
+import array
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from icl_instruction_node.plan import Plan, Subtask
+from icl_policy_node.policy_episode import EpisodeTracker, SimProgress
+from icl_policy_node.ros_conversions import (
+    FORWARD_SPEED,
+    TURN_RATE,
+    FrameError,
+    command_for_action,
+    image_fields,
+    image_from_fields,
+)
+from policy_fixtures import (  # noqa: F401  (tiny_checkpoint is a fixture)
+    last_status, paper_plan_json, ros_args, start_graph, states_of, tiny_checkpoint)
+
+PLAN = Plan(
+    "find the bread, take it",
+    (Subtask("find", "bread"), Subtask("pick", "bread")),
+    ("find the bread", "find the bread, take it"),
+)
+
+
+def test_image_round_trip_keeps_pixels() -> None:
+    image = np.random.default_rng(0).integers(0, 256, (8, 6, 3), dtype=np.uint8)
+    fields = image_fields(image)
+    data = array.array("B", fields["data"])  # what rclpy gives for uint8[] fields
+    back = image_from_fields(fields["encoding"], fields["height"], fields["width"], fields["step"], data, None)
+    assert np.array_equal(back, image)
+
+
+def test_padded_rows_are_cropped() -> None:
+    image = np.arange(4 * 4 * 3, dtype=np.uint8).reshape(4, 4, 3)
+    padded = np.concatenate([image.reshape(4, 12), np.full((4, 4), 255, np.uint8)], axis=1)
+    back = image_from_fields("rgb8", 4, 4, 16, padded.tobytes(), 4)
+    assert np.array_equal(back, image)
+
+
+@pytest.mark.parametrize(
+    ("encoding", "height", "width", "step", "size", "expected_size", "message"),
+    [
+        ("bgr8", 4, 4, 12, 48, 4, "encoding 'bgr8'"),
+        ("mono8", 4, 4, 4, 16, 4, "encoding 'mono8'"),
+        ("rgb8", 4, 5, 15, 60, 4, "5x4 does not match"),
+        ("rgb8", 4, 4, 10, 40, 4, "step 10"),
+        ("rgb8", 4, 4, 12, 47, 4, "47 bytes"),
+        ("rgb8", 0, 4, 12, 0, None, "empty"),
+    ],
+)
+def test_bad_frames_name_the_bad_field(encoding: str, height: int, width: int, step: int, size: int,
+                                       expected_size: int | None, message: str) -> None:
+    with pytest.raises(FrameError, match=message):
+        image_from_fields(encoding, height, width, step, bytes(size), expected_size)
+
+
+@settings(max_examples=200, deadline=None)
+@given(encoding=st.sampled_from(["rgb8", "bgr8", "rgba8", "", "16UC1"]), height=st.integers(-2, 12),
+       width=st.integers(-2, 12), step=st.integers(-2, 40), size=st.integers(0, 400))
+def test_any_frame_is_either_a_valid_image_or_a_frame_error(encoding: str, height: int, width: int, step: int,
+                                                              size: int) -> None:
+    try:
+        image = image_from_fields(encoding, height, width, step, bytes(size), 8)
+    except FrameError:
+        return
+    assert image.shape == (8, 8, 3) and image.dtype == np.uint8
+
+
+def test_commands_follow_the_design_mapping() -> None:
+    assert (command_for_action(0).linear_x, command_for_action(0).angular_z) == (FORWARD_SPEED, 0.0)
+    assert command_for_action(1).angular_z == pytest.approx(math.pi / 2) == TURN_RATE
+    assert command_for_action(2).angular_z == pytest.approx(-math.pi / 2)
+    assert [command_for_action(a).is_motion for a in range(5)] == [True, True, True, False, False]
+    assert (command_for_action(np.int64(3)).grip, command_for_action(4).grip) == (True, False)
+    with pytest.raises(ValueError, match="unknown action 5"):
+        command_for_action(5)
+
+
+def test_tracker_runs_the_last_stage_by_default_and_a_chosen_one_on_request() -> None:
+    tracker = EpisodeTracker(max_steps=10)
+    tracker.set_plan(PLAN)
+    assert tracker.stage_text == "find the bread, take it"
+    first = EpisodeTracker(max_steps=10, stage=0)
+    first.set_plan(PLAN)
+    assert first.stage_text == "find the bread" and first.stage_index == 0
+    with pytest.raises(ValueError, match="stage 2 out of range"):
+        EpisodeTracker(max_steps=10, stage=2).set_plan(PLAN)
+
+
+def test_tracker_keeps_one_action_in_flight_and_stops_at_max_steps() -> None:
+    tracker = EpisodeTracker(max_steps=3)
+    assert not tracker.ready_to_act()  # no plan yet
+    tracker.on_sim_progress(SimProgress(1, "reset", 1))
+    tracker.set_plan(PLAN)
+    documents = iter(range(2, 100))  # the sim's step counter
+    for _ in range(3):
+        assert tracker.ready_to_act()
+        tracker.count_action()
+        assert not tracker.ready_to_act()  # waits for the sim's answer
+        tracker.on_sim_progress(SimProgress(next(documents), "plan", 1))
+        assert tracker.in_flight == 1, "a re-published frame is no answer"
+        tracker.on_sim_progress(SimProgress(next(documents), "action", 1))
+    assert tracker.done and tracker.reason == "max_steps" and not tracker.ready_to_act()
+    assert tracker.on_sim_progress(SimProgress(20, "reset", 2)) == "reset"
+    assert tracker.ready_to_act() and tracker.step == 0 and tracker.episodes == 2
+
+
+def test_tracker_waits_out_an_action_sent_before_a_reset() -> None:
+    tracker = EpisodeTracker(max_steps=50)
+    tracker.on_sim_progress(SimProgress(1, "reset", 1))
+    tracker.set_plan(PLAN)
+    tracker.count_action()
+    assert tracker.on_sim_progress(SimProgress(2, "reset", 2)) == "reset"
+    assert not tracker.ready_to_act(), "the old action is still to be answered, in the new episode"
+    tracker.on_sim_progress(SimProgress(3, "action", 2))
+    assert tracker.ready_to_act() and tracker.step == 0
+
+
+def test_tracker_forgets_actions_in_flight_when_the_sim_restarts() -> None:
+    tracker = EpisodeTracker(max_steps=50)
+    tracker.on_sim_progress(SimProgress(40, "action", 3))
+    tracker.set_plan(PLAN)
+    tracker.count_action()
+    assert tracker.on_sim_progress(SimProgress(1, "reset", 1)) == "restart"  # a new sim counts from 1
+    assert tracker.ready_to_act() and tracker.in_flight == 0
+
+
+def test_tracker_success_only_from_events_of_its_own_plan() -> None:
+    text = PLAN.text
+    full = EpisodeTracker(max_steps=50)
+    full.set_plan(PLAN)
+    full.on_sim_progress(SimProgress(4, "action", 1, text, completed=(0,)))
+    assert not full.done  # subtask 0 of 2 only
+    full.on_sim_progress(SimProgress(5, "action", 1, "find the mug", completed=(1,), success=True))
+    assert not full.done, "events of another plan are not this episode's"
+    full.on_sim_progress(SimProgress(6, "action", 1, text, completed=(1,), success=True))
+    assert full.reason == "success"
+    first = EpisodeTracker(max_steps=50, stage=0)
+    first.set_plan(PLAN)
+    first.on_sim_progress(SimProgress(4, "action", 1, text, completed=(0,)))
+    assert first.reason == "success", "stage 0's last subtask done"
+    failing = EpisodeTracker(max_steps=50)
+    failing.set_plan(PLAN)
+    failing.on_sim_progress(SimProgress(4, "action", 1, text, failed=True))
+    assert failing.reason == "failed"
+
+
+def test_sim_progress_reads_state_json_and_names_bad_fields() -> None:
+    state = json.loads('{"step": 7, "event": "action", "episode": 2, '
+                       '"task": {"plan": "find the bread", "completed": [0], "success": true}}')
+    progress = SimProgress.from_state(state)
+    assert (progress.step, progress.episode, progress.completed, progress.success) == (7, 2, (0,), True)
+    assert SimProgress.from_state({"step": 1, "event": "reset", "episode": 1, "task": None}).plan_text is None
+    with pytest.raises(ValueError, match="step"):
+        SimProgress.from_state({"event": "reset", "episode": 1})
+    with pytest.raises(ValueError, match="JSON object"):
+        SimProgress.from_state([1, 2])
+
+
+
+def test_checkpoint_watcher_reports_each_bad_version_once_and_keeps_the_last_good_policy(tmp_path, tiny_checkpoint):
+    import os
+    import shutil
+
+    from icl_policy_node.policy_loader import CheckpointWatcher, PollOutcome
+
+    path = tmp_path / "model.pt"
+    watcher = CheckpointWatcher(path)
+    assert "does not exist" in watcher.poll().message and watcher.poll().message == ""  # said once
+    shutil.copyfile(tiny_checkpoint, path)
+    assert watcher.poll().loaded and watcher.policy is not None
+    assert watcher.poll() == PollOutcome(False), "an unchanged file is not loaded again"
+    good = watcher.policy
+    path.write_bytes(b"\x80\x02garbage")
+    os.utime(path, ns=(path.stat().st_mtime_ns + 10**9,) * 2)
+    outcome = watcher.poll()
+    assert not outcome.loaded and "corrupt" in outcome.message and watcher.policy is good
+
+
+# --- the node, in its own process, against a real sim node ----------------------------------
+
+
+@pytest.mark.timeout(120)
+def test_policy_acts_once_per_frame_on_a_real_sim_and_stops_at_max_steps(ros_domain, ros_client, tiny_checkpoint):
+    from std_msgs.msg import String
+
+    from ros_harness import NodeProcess, wait_for_subscribers
+
+    with NodeProcess("sim_node", ros_domain), \
+            NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=12)) as policy:
+        received, plan_pub = start_graph(ros_client)
+        ros_client.spin_until(lambda: last_status(received).get("checkpoint_loads") == 1, 60, "the checkpoint to load")
+        wait_for_subscribers(ros_client, plan_pub, count=2)  # the sim and the policy
+        plan_pub.publish(String(data=paper_plan_json()))
+        ros_client.spin_until(lambda: last_status(received).get("done"), 60, "the policy to stop")
+        ros_client.spin_until(lambda: len([s for s in states_of(received["states"]) if s["event"] == "action"]) >= 12,
+                              10, "the sim's answer to the last action")
+        ros_client.spin_for(1.0)  # nothing more may come: the policy stopped
+        status = last_status(received)
+        actions = [s for s in states_of(received["states"]) if s["event"] == "action"]
+        assert status["reason"] == "max_steps" and status["step"] == 12, status
+        assert status["stage"] == 3 and status["stage_text"].startswith("find the bread, take it")
+        assert len(actions) == 12, "exactly one primitive per decision: none lost, none doubled"
+        motions = [(t.linear.x, t.angular.z) for t in received["twists"]]
+        allowed = {(FORWARD_SPEED, 0.0), (0.0, TURN_RATE), (0.0, -TURN_RATE)}
+        assert all(m in allowed for m in motions[:-1]) and motions[-1] == (0.0, 0.0), motions
+        assert policy.alive()
+
+
+@pytest.mark.timeout(120)
+def test_chosen_stage_runs_and_shutdown_leaves_a_zero_twist(ros_domain, ros_client, tiny_checkpoint):
+    import signal
+
+    from std_msgs.msg import String
+
+    from ros_harness import NodeProcess, wait_for_subscribers
+
+    with NodeProcess("sim_node", ros_domain), \
+            NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, stage=0)) as policy:
+        received, plan_pub = start_graph(ros_client)
+        wait_for_subscribers(ros_client, plan_pub, count=2)
+        plan_pub.publish(String(data=paper_plan_json()))
+        ros_client.spin_until(lambda: last_status(received).get("step", 0) >= 3, 60, "three decisions")
+        status = last_status(received)
+        assert (status["stage"], status["stage_text"]) == (0, "find the bread")
+        assert len(status["q_values"]) == 3, "stage 1 only moves: forward, left, right"
+        count = len(received["twists"])
+        assert policy.stop(signal.SIGINT) == 0
+        ros_client.spin_until(lambda: len(received["twists"]) > count and received["twists"][-1].linear.x == 0.0
+                              and received["twists"][-1].angular.z == 0.0, 10, "the zero Twist of the shutdown")

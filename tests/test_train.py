@@ -1,0 +1,211 @@
+"""The curriculum trainer on the tiny layout: run folder, stages, head growth, bad input, NaN loss."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import torch
+
+from icl_instruction_node.catalogue import PICKABLE
+from icl_instruction_node.parser import parse_instruction
+from icl_instruction_node.plan import InstructionError
+from icl_policy_node import train_cli
+from icl_policy_node.checkpoint import load_checkpoint
+from icl_policy_node.config import ConfigError, TrainConfig
+from icl_policy_node.curriculum import Stage, SuccessWindow, build_stages, epsilon_at, resolve_objects, stage_done
+from icl_policy_node.dqn import DQNLearner
+from icl_policy_node.encoders import SimCNN
+from icl_policy_node.metrics import read_metrics
+from icl_policy_node.session import start_run
+from icl_policy_node.trainer import TrainingError
+
+TWO_STAGES = "find the bread, take it"
+
+
+@pytest.fixture(scope="module")
+def encoder_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Untrained (seeded) sim-encoder weights: enough for tests of the trainer's mechanics."""
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("encoder") / "encoder_sim.pt"
+    torch.save(SimCNN().state_dict(), path)
+    return path
+
+
+def tiny_config(runs_dir: Path, encoder_file: Path, **changes: object) -> TrainConfig:
+    """A quick config on the tiny layout (64 px, 4 envs, short stages)."""
+    base = TrainConfig(instruction=TWO_STAGES, objects=("bread", "vase"), layout="tiny", image_size=64,
+                       encoder_weights=str(encoder_file), runs_dir=str(runs_dir), exp_name="test", seed=3,
+                       n_envs=4, maxtime=25, stage_episodes=40, min_stage_episodes=10, learning_starts=64,
+                       batch_size=32, replay_capacity=5_000, checkpoint_every=15, epsilon_decay_fraction=0.5,
+                       success_window=20, greedy_check_every=10)
+    return base.replace(**changes)
+
+
+def test_a_run_writes_config_metrics_curves_and_checkpoints(tmp_path: Path, encoder_file: Path) -> None:
+    reports: list[dict] = []
+    config = tiny_config(tmp_path, encoder_file)
+    result = start_run(config, progress_callback=reports.append, show_progress=False)
+    assert re.fullmatch(r"ICLKitchen-v0__test__3__\d+", result.run_dir.name)
+    assert TrainConfig.from_dict(json.loads((result.run_dir / "config.json").read_text())) == config
+    rows = read_metrics(result.run_dir / "metrics.csv")
+    assert [row["episode"] for row in rows] == list(range(1, len(rows) + 1))
+    assert [s["stage"] for s in result.stages] == [1, 2]
+    assert {row["stage"] for row in rows} == {1, 2} and {row["object"] for row in rows} == {"bread", "vase"}
+    assert all(row["length"] <= 25 for row in rows)
+    for stage in result.stages:
+        assert 20 <= stage["episodes"] <= 40  # at least the epsilon decay, at most the budget
+    assert (result.run_dir / "curves" / "stage1.png").read_bytes()[:4] == b"\x89PNG"
+    assert (result.run_dir / "curves" / "stage2.png").read_bytes()[:4] == b"\x89PNG"
+    assert list((result.run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    stage1 = load_checkpoint(result.run_dir / "checkpoints" / "stage1.pt")
+    final = load_checkpoint(result.model_path)
+    assert (stage1.stage, stage1.n_actions) == (0, 3)
+    assert (final.stage, final.n_actions) == (1, 4)
+    assert final.model_state["advantage.weight"].shape[0] == 4
+    assert final.config == config
+    assert len(reports) == len(rows)
+    assert {"stage", "episode", "success_rate", "epsilon", "sps"} <= set(reports[-1])
+    json.dumps(reports)
+    assert reports[0]["epsilon"] == pytest.approx(0.9) and reports[-1]["stage"] == 2
+    first_of_stage2 = next(r for r in reports if r["stage"] == 2)
+    assert first_of_stage2["epsilon"] == pytest.approx(config.epsilon_restart)
+
+
+def test_tensorboard_has_the_issue_tags(tmp_path: Path, encoder_file: Path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    result = start_run(tiny_config(tmp_path, encoder_file, instruction="find the bread"), show_progress=False)
+    events = EventAccumulator(str(result.run_dir / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"charts/success_rate", "charts/episode_length", "charts/return", "losses/td_loss", "curriculum/stage",
+            "charts/SPS", "charts/greedy_success"} <= tags
+
+
+def test_stages_follow_the_instruction() -> None:
+    config = TrainConfig(objects=("bowl", "bread", "vase"), stage_episodes=100, min_stage_episodes=10,
+                         epsilon_decay_fraction=0.3, success_window=10)
+    plan = parse_instruction("find the bread, take it, go to the fridge, and place the bread inside")
+    stages = build_stages(plan, config)
+    assert [s.index for s in stages] == [0, 1, 2, 3]
+    assert [s.n_actions for s in stages] == [3, 4, 4, 5]
+    assert stages[2].plans[0].text == "find the bowl, take it, go to the fridge"
+    assert [p.subtasks[-1].object for p in stages[3].plans] == ["bowl", "bread", "vase"]
+    assert all(s.episode_budget == 100 and s.min_episodes == 30 for s in stages)  # decay 30 > minimum 10
+    (baseline,) = build_stages(plan, config.replace(curriculum=False))
+    assert baseline.index == 3 and baseline.episode_budget == 400 and baseline.n_actions == 5
+
+
+def test_epsilon_decays_linearly_then_stays() -> None:
+    config = TrainConfig(epsilon_start=0.9, epsilon_restart=0.5, epsilon_end=0.1, epsilon_decay_fraction=0.5,
+                         stage_episodes=100)
+    stage = Stage(0, ("bread",), (), 3, 100, 10)
+    assert [round(epsilon_at(e, stage, config, True), 3) for e in (0, 25, 50, 80)] == [0.9, 0.5, 0.1, 0.1]
+    assert [round(epsilon_at(e, stage, config, False), 3) for e in (0, 25, 50)] == [0.5, 0.3, 0.1]
+
+
+def test_a_stage_ends_on_its_budget_or_on_greedy_success() -> None:
+    stage = Stage(0, ("bread",), (), 3, episode_budget=50, min_episodes=20)
+    assert not stage_done(19, stage, 1.0, 0.9)  # good, but not yet the minimum
+    assert stage_done(20, stage, 0.95, 0.9)
+    assert not stage_done(30, stage, 0.8, 0.9) and not stage_done(30, stage, None, 0.9)
+    assert stage_done(50, stage, None, 0.9)
+
+
+def test_success_counts_episodes_in_the_order_they_started() -> None:
+    window = SuccessWindow(4)
+    window.add(1, True)  # a short success that started after episode 0 ...
+    window.add(2, True)
+    assert list(window.outcomes) == []  # ... waits for episode 0, still running
+    window.add(0, False)
+    window.add(4, True)
+    assert list(window.outcomes) == [False, True, True] and window.rate == pytest.approx(2 / 3)
+    window.add(3, False)  # releases 3, then 4; the window keeps the last 4
+    assert list(window.outcomes) == [True, True, False, True]
+    window.add(6, True)
+    window.abandon(5)  # stopped early (a greedy check): counts neither way, and no longer blocks 6
+    assert list(window.outcomes) == [True, False, True, True]
+
+
+def test_objects_by_name_or_count() -> None:
+    assert resolve_objects("9") == PICKABLE
+    assert resolve_objects(" bowl, bread ,vase") == ("bowl", "bread", "vase")
+    with pytest.raises(InstructionError, match="unknown object\\(s\\) 'spoon'; supported: bowl"):
+        resolve_objects("bowl,spoon")
+    with pytest.raises(InstructionError, match="object count 10 out of range; choose 1..9"):
+        resolve_objects("10")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--instruction", "slice the bread"], "slice"),
+    (["--objects", "bowl,spoon"], "spoon"),
+    (["--set", "learning_rat=1"], "KEY one of"),
+    (["--set", "batch_size=many"], "bad value for batch_size"),
+    (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
+    (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
+    (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
+    (["--encoder", "resnet18", "--image-size-typo"], None),
+])
+def test_bad_command_lines_are_clear_errors(argv: list[str], message: str | None, tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    if message is None:
+        with pytest.raises(SystemExit):
+            train_cli.main(argv)
+        return
+    assert train_cli.main(argv + ["--runs-dir", str(tmp_path), "--no-progress"]) == 2
+    assert message in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # nothing was started
+
+
+def test_nan_loss_stops_the_stage_and_keeps_the_last_good_checkpoint(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    honest = DQNLearner.td_loss
+    calls = {"n": 0}
+
+    def eventually_nan(self: DQNLearner, batch: object) -> torch.Tensor:
+        calls["n"] += 1
+        loss = honest(self, batch)
+        return loss * float("nan") if calls["n"] > 60 else loss
+
+    monkeypatch.setattr(DQNLearner, "td_loss", eventually_nan)
+    config = tiny_config(tmp_path, encoder_file, updates_per_step=1.0, checkpoint_every=5, stage_episodes=200)
+    expected = r"stage1 stopped: TD loss is nan at update 60; last good checkpoint: .*latest.pt"
+    with pytest.raises(TrainingError, match=expected):
+        start_run(config, show_progress=False)
+    (run_dir,) = tmp_path.iterdir()
+    kept = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    assert all(torch.isfinite(value).all() for value in kept.model_state.values())
+    assert not (run_dir / "checkpoints" / "model.pt").exists()
+
+
+def test_config_rejects_bad_values() -> None:
+    with pytest.raises(ConfigError, match="unsupported optimizer 'sgd'; supported: rmsprop, adam"):
+        TrainConfig(optimizer="sgd")
+    with pytest.raises(ConfigError, match="epsilon_start must be in \\[0, 1\\], got 1.5"):
+        TrainConfig(epsilon_start=1.5)
+    with pytest.raises(ConfigError, match="unknown config keys \\['colour'\\]"):
+        TrainConfig.from_dict({"colour": "red"})
+
+
+def test_a_stage_that_runs_out_of_budget_keeps_its_best_greedy_weights(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.trainer import CurriculumTrainer
+
+    rates = iter([0.8, 0.3])  # the first check is the best; the threshold (0.95) is never reached
+    snapshots: list[dict[str, torch.Tensor]] = []
+
+    def scripted_check(self: CurriculumTrainer, *args: object) -> float:
+        snapshots.append({k: v.clone() for k, v in self.learner.online.state_dict().items()})
+        return next(rates)
+
+    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", scripted_check)
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=40,
+                         min_stage_episodes=10, epsilon_decay_fraction=0.5, greedy_check_every=10)
+    result = start_run(config, show_progress=False)
+    assert len(snapshots) == 2 and result.stages[0]["greedy_success_rate"] == 0.8
+    kept = load_checkpoint(result.model_path).model_state
+    for key, value in snapshots[0].items():
+        assert torch.equal(kept[key], value), key
+    assert not all(torch.equal(kept[k], v) for k, v in snapshots[1].items())

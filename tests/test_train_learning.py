@@ -1,0 +1,51 @@
+"""A short curriculum run on the tiny layout learns: greedy success well above a random policy's."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from icl_instruction_node.parser import parse_instruction
+from icl_policy_node.backend import InProcessBackend
+from icl_policy_node.config import TrainConfig
+from icl_sim_node.tasks import action_count
+from icl_policy_node.encoders import load_encoder
+from icl_policy_node.evaluate import evaluate
+from icl_policy_node.pretrain import pretrain_sim_encoder, save_encoder
+from icl_policy_node.session import start_run
+
+INSTRUCTION = "find the bowl, take it"  # the bowl sits in a corner: a random policy rarely gets it in 20 steps
+
+
+def random_success(config: TrainConfig, encoder_path: Path, episodes: int = 100) -> float:
+    """Success rate of uniformly random actions from the held-out start poses."""
+    plan = parse_instruction(config.instruction)
+    backend = InProcessBackend.from_config(config, load_encoder("sim", encoder_path), poses="heldout", n_envs=1)
+    rng = np.random.default_rng(0)
+    successes = 0
+    for episode in range(episodes):
+        backend.reset(0, plan, episode)
+        for _ in range(config.maxtime):
+            result = backend.step(0, int(rng.integers(action_count(plan))))
+            if result.terminated:
+                successes += result.success
+                break
+    backend.close()
+    return successes / episodes
+
+
+@pytest.mark.slow
+def test_curriculum_training_beats_a_random_policy(tmp_path: Path) -> None:
+    encoder_path = save_encoder(tmp_path / "encoder_sim.pt", pretrain_sim_encoder("tiny", 64, 300, 6, seed=0), "tiny")
+    config = TrainConfig(instruction=INSTRUCTION, objects=("bowl",), layout="tiny", image_size=64,
+                         encoder_weights=str(encoder_path), runs_dir=str(tmp_path / "runs"), seed=1, n_envs=4,
+                         maxtime=20, stage_episodes=250, min_stage_episodes=50, learning_starts=200, batch_size=64,
+                         updates_per_step=0.5, target_sync_updates=100, replay_capacity=20_000, checkpoint_every=100,
+                         epsilon_decay_fraction=0.4)
+    result = start_run(config, show_progress=False)
+    report = evaluate(result.model_path, episodes=60, poses="heldout")
+    baseline = random_success(config, encoder_path)
+    assert report.stage == 2 and report.stage_text == INSTRUCTION
+    assert baseline < 0.2
+    assert report.success_rate >= baseline + 0.4, (report.success_rate, baseline)

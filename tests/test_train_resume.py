@@ -1,0 +1,56 @@
+"""``icl train --resume``: a killed run continues from its last checkpoint and loses nothing saved."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from icl_policy_node import train_cli
+from icl_policy_node.checkpoint import load_checkpoint
+from icl_policy_node.metrics import read_metrics
+from icl_policy_node.session import ResumeError, resume_run, start_run
+from test_train import encoder_file, tiny_config  # noqa: F401  (a fixture and a helper)
+
+
+class Killed(Exception):
+    """Stands in for the process being killed in the middle of a stage."""
+
+
+def kill_after(episodes: int):
+    def callback(report: dict) -> None:
+        if report["stage"] == 2 and report["episode"] == episodes:
+            raise Killed
+
+    return callback
+
+
+def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path) -> None:  # noqa: F811
+    config = tiny_config(tmp_path, encoder_file, checkpoint_every=10)
+    with pytest.raises(Killed):
+        start_run(config, progress_callback=kill_after(12), show_progress=False)
+    (run_dir,) = tmp_path.iterdir()
+    saved = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    saved_episodes = [row["episode"] for row in read_metrics(run_dir / "metrics.csv")]
+    assert saved.stage == 1 and saved.n_actions == 4  # killed in stage 2, after a save in stage 2
+    stage1_rows = [row for row in read_metrics(run_dir / "metrics.csv") if row["stage"] == 1]
+
+    result = resume_run(run_dir, show_progress=False)
+    rows = read_metrics(run_dir / "metrics.csv")
+    assert [row["episode"] for row in rows] == list(range(1, len(rows) + 1))  # no gap, no duplicate
+    assert [row for row in rows if row["stage"] == 1] == stage1_rows  # what was saved is kept as it was
+    assert len(rows) > max(saved_episodes) - 10
+    assert [s["stage"] for s in result.stages] == [1, 2]
+    final = load_checkpoint(result.model_path)
+    assert final.n_actions == 4 and final.stage == 1
+
+
+def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file: Path,  # noqa: F811
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=20)
+    result = start_run(config, show_progress=False)
+    with pytest.raises(ResumeError, match="seed: run has 3, asked 4"):
+        resume_run(result.run_dir, {"seed": 4}, show_progress=False)
+    assert train_cli.main(["--resume", str(result.run_dir), "--maxtime", "99", "--no-progress"]) == 2
+    assert "maxtime: run has 25, asked 99" in capsys.readouterr().err
+    with pytest.raises(ResumeError, match="is not a run folder"):
+        resume_run(tmp_path / "nothing-here", show_progress=False)
