@@ -27,6 +27,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from icl_instruction_node import topics
 from icl_instruction_node.plan import InstructionError, Plan
 from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, declare_config, spin_node
 from icl_policy_node.policy_episode import EpisodeTracker, SimProgress
@@ -49,12 +50,12 @@ class PolicyNodeConfig:
     checkpoint: str = str(shipped_checkpoint_path())
     stage: int = -1  # which curriculum stage of the plan to run; -1 = the full plan
     max_steps: int = 200
-    image_topic: str = "/camera/image_raw"
-    stages_topic: str = "/instruction/stages"
-    state_topic: str = "/sim/state"
-    cmd_vel_topic: str = "/cmd_vel"
-    status_topic: str = "/policy/status"
-    gripper_service: str = "/gripper"
+    image_topic: str = topics.CAMERA_TOPIC
+    stages_topic: str = topics.STAGES_TOPIC
+    state_topic: str = topics.SIM_STATE_TOPIC
+    cmd_vel_topic: str = topics.CMD_VEL_TOPIC
+    status_topic: str = topics.POLICY_STATUS_TOPIC
+    gripper_service: str = topics.GRIPPER_SERVICE
     reload_period: float = 1.0  # seconds between checkpoint mtime polls
     answer_timeout: float = 5.0  # seconds to wait for the sim's answer to an action before going on
     torch_threads: int = 1  # intra-op threads of the MDQN (more only slow one frame down on a busy CPU)

@@ -33,6 +33,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from icl_instruction_node import topics
 from icl_instruction_node.plan import Plan
 from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
 from icl_sim_node.tasks import RewardConfig
@@ -51,11 +52,11 @@ class RosBackendConfig:
     """Topics, services and timeouts of the ROS backend."""
 
     task_topic: str = "/training/task"
-    image_topic: str = "/camera/image_raw"
-    state_topic: str = "/sim/state"
-    cmd_vel_topic: str = "/cmd_vel"
-    gripper_service: str = "/gripper"
-    reset_service: str = "/sim/reset"
+    image_topic: str = topics.CAMERA_TOPIC
+    state_topic: str = topics.SIM_STATE_TOPIC
+    cmd_vel_topic: str = topics.CMD_VEL_TOPIC
+    gripper_service: str = topics.GRIPPER_SERVICE
+    reset_service: str = topics.SIM_RESET_SERVICE
     answer_timeout: float = 10.0  # seconds for the sim to answer one request
     retry_period: float = 2.0  # seconds between looks for a sim that went away
 

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-#: Action ids and names, fixed by DESIGN.md.
-ACTION_NAMES: tuple[str, ...] = ("forward", "left", "right", "pick", "place")
+from icl_sim_node.world import ACTION_NAMES
+
 #: Twist of the forward primitive (m/s for one 1 s primitive of 0.25 m).
 FORWARD_SPEED = 0.25
 #: Twist of a 90-degree turn (rad/s for one 1 s primitive).
@@ -90,4 +90,4 @@ def command_for_action(action: int) -> Command:
         return Command(2, angular_z=-TURN_RATE)
     if action in (3, 4):
         return Command(int(action), grip=action == 3)
-    raise ValueError(f"unknown action {action!r}; actions are 0..{len(ACTION_NAMES) - 1} ({', '.join(ACTION_NAMES)})")
+    raise ValueError(f"unknown action {action!r}; actions are 0..{len(ACTION_NAMES) - 1} ({', '.join(ACTION_NAMES.values())})")

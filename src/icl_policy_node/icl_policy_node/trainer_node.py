@@ -26,6 +26,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from icl_instruction_node import topics
 from icl_instruction_node.plan import InstructionError, Plan
 from icl_instruction_node.ros_common import LATCHED_QOS, declare_config, spin_node
 
@@ -47,8 +48,8 @@ class TrainerNodeConfig(RosBackendConfig):
 
     backend: str = "inprocess"
     instruction_from_topic: bool = False
-    stages_topic: str = "/instruction/stages"
-    progress_topic: str = "/training/progress"
+    stages_topic: str = topics.STAGES_TOPIC
+    progress_topic: str = topics.TRAINING_PROGRESS_TOPIC
     run_dir: str = ""  # "" = <runs_dir>/ICLKitchen-v0__<exp_name>__<seed>__<time>
 
     def __post_init__(self) -> None:
