@@ -37,6 +37,9 @@ from icl_policy_node.ros_conversions import ACTION_NAMES
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_TIMEOUT = 1, 2, 3
 PAPER_INSTRUCTION = "find the bread, take it, go to the fridge, and place the bread inside"
 VENV_BIN = Path(sys.executable).parent
+#: The package of each executable the demo starts (a colcon install keeps it in <prefix>/lib/<package>/).
+EXECUTABLE_PACKAGES = {"record": "icl_bringup", "sim_node": "icl_sim_node", "instruction_node": "icl_instruction_node",
+                       "policy_node": "icl_policy_node"}
 #: Reliable, transient-local, deep: late joiners get the latched messages, nothing is dropped here.
 OBSERVER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -54,6 +57,20 @@ def ros_environment(domain_id: int) -> dict[str, str]:
             "RMW_IMPLEMENTATION": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"), "PYTHONUNBUFFERED": "1"}
 
 
+def executable_path(script: str) -> Path:
+    """Where the node executable ``script`` is: the console script beside this Python (the venv),
+    else ``<prefix>/lib/<package>/<script>`` of a colcon or ROS install on ``AMENT_PREFIX_PATH``
+    (what ``ros2 run`` finds). Raises ``RuntimeError`` naming the places looked at."""
+    package = EXECUTABLE_PACKAGES[script]
+    prefixes = [Path(prefix) for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if prefix]
+    candidates = [VENV_BIN / script] + [prefix / "lib" / package / script for prefix in prefixes]
+    for candidate in candidates:
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    raise RuntimeError(f"executable {script!r} of package {package!r} not found; looked in: "
+                       f"{', '.join(str(candidate.parent) for candidate in candidates)}")
+
+
 class NodeProcesses:
     """Node processes started in their own process groups, logs in ``log_dir``; stops them all on exit."""
 
@@ -63,9 +80,10 @@ class NodeProcesses:
         self.started: list[tuple[str, subprocess.Popen]] = []
 
     def start(self, script: str, args: Sequence[str] = ()) -> subprocess.Popen:
-        """Start the venv console script ``script``; its output goes to ``<log_dir>/<script>.log``."""
+        """Start the node executable ``script``; its output goes to ``<log_dir>/<script>.log``."""
+        executable = executable_path(script)
         log = open(self.log_dir / f"{script}.log", "w")
-        process = subprocess.Popen([str(VENV_BIN / script), *args], env=self.environment, stdout=log,
+        process = subprocess.Popen([str(executable), *args], env=self.environment, stdout=log,
                                    stderr=subprocess.STDOUT, start_new_session=True)
         log.close()  # the child holds its own copy
         self.started.append((script, process))
