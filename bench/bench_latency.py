@@ -27,18 +27,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import torch
 from geometry_msgs.msg import Twist
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, ContextNode
 from icl_policy_node.policy import Policy
 from icl_policy_node.policy_loader import shipped_checkpoint_path
 from icl_policy_node.ros_conversions import image_fields
@@ -80,15 +76,11 @@ def in_process(policy: Policy, frames: list[np.ndarray], text: str, warmup: int)
     return times
 
 
-class FakeSim:
+class FakeSim(ContextNode):
     """Publishes frames and state documents like the sim node; notes when a command arrives."""
 
     def __init__(self, domain_id: int) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("bench_sim", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__("bench_sim", domain_id, spin_period=0.01)
         self.camera = self.node.create_publisher(Image, "/camera/image_raw", LATCHED_QOS)
         self.state = self.node.create_publisher(String, "/sim/state", LATCHED_QOS)
         self.plans = self.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
@@ -121,19 +113,6 @@ class FakeSim:
         self.state.publish(String(data=json.dumps({"step": self.step, "event": event, "episode": 1, "task": None})))
         return sent
 
-    def spin_until(self, condition, timeout: float, what: str) -> None:
-        """Spin until ``condition()``; raise after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def close(self) -> None:
-        """Destroy the node and its context."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def over_dds(checkpoint: Path, frames: list[np.ndarray], plan_json: str, warmup: int, domain_id: int,

@@ -17,12 +17,9 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+from icl_instruction_node.ros_common import ContextNode
 
 VENV_BIN = Path(sys.executable).parent
 _domain_ids = itertools.count(1 + os.getpid() % 40)
@@ -107,25 +104,13 @@ class NodeProcess:
             print(f"--- log of {' '.join(self.argv)} ---\n{self.log()}", file=sys.stderr)
 
 
-class TestClient:
+class TestClient(ContextNode):
     """An rclpy node in the test process, on its own context and domain."""
 
     __test__ = False  # not a pytest test class
 
     def __init__(self, domain_id: int, name: str = "test_client"):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str = "condition") -> None:
-        """Spin until ``condition()`` is true; fail with ``what`` after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+        super().__init__(name, domain_id)
 
     def spin_for(self, seconds: float) -> None:
         """Spin for a while (only to let messages that may arrive arrive; never to wait for one)."""
@@ -140,12 +125,6 @@ class TestClient:
         future = client.call_async(request)
         self.spin_until(future.done, timeout, f"response of {client.srv_name}")
         return future.result()
-
-    def close(self) -> None:
-        """Destroy the node and shut the context down."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def collect(client: TestClient, msg_type: type, topic: str, qos=None) -> list:

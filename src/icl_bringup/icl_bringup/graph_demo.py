@@ -23,14 +23,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from icl_instruction_node.plan import InstructionError, Plan
+from icl_instruction_node.ros_common import ContextNode
 from icl_policy_node.checkpoint import CheckpointError, load_checkpoint
 from icl_policy_node.ros_conversions import ACTION_NAMES
 
@@ -163,16 +161,13 @@ def _json_object(text: str) -> dict[str, Any]:
     return value if isinstance(value, dict) else {}
 
 
-class DemoObserver:
+class DemoObserver(ContextNode):
     """An rclpy node in the demo process: publishes the instruction, records what the graph does."""
 
+    timeout_error = DemoTimeout
+
     def __init__(self, domain_id: int) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id,
-                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = Node("icl_demo", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__("icl_demo", domain_id, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.record = RunRecord()
         self.first_state: dict[str, Any] | None = None
         #: every camera frame received, in order; the sim publishes one just before each document
@@ -240,21 +235,6 @@ class DemoObserver:
         """Names of the nodes subscribed to ``topic``."""
         return {info.node_name for info in self.node.get_subscriptions_info_by_topic(topic)}
 
-    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str,
-                   check: Callable[[], None] = lambda: None) -> None:
-        """Spin until ``condition()``; :class:`DemoTimeout` naming ``what`` after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            check()
-            if time.monotonic() > deadline:
-                raise DemoTimeout(f"timed out after {timeout:.0f} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        """Destroy the node and shut its context down."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:

@@ -9,11 +9,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import signal
+import time
 import sys
 from typing import Callable, Sequence, TypeVar
 
 import rclpy
 from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -143,3 +145,39 @@ def run_node(make_node: Callable[[], Node], program: str, argv: Sequence[str] | 
     except BAD_CONFIG_ERRORS as error:
         print(f"{program}: {error}", file=sys.stderr)
         return 2
+
+
+class ContextNode:
+    """An rclpy node on a context (and so a ROS domain) of its own, with an executor to spin it.
+
+    For processes that talk to the graph without being one of its nodes: the tests' client, the
+    demo's observer, benchmarks. Subclasses may set ``timeout_error`` to their own exception type.
+    """
+
+    timeout_error: type[Exception] = TimeoutError
+
+    def __init__(self, name: str, domain_id: int, spin_period: float = 0.05,
+                 signal_handler_options: rclpy.signals.SignalHandlerOptions | None = None) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=signal_handler_options)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.spin_period = spin_period
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str = "condition",
+                   check: Callable[[], None] = lambda: None) -> None:
+        """Spin until ``condition()`` holds, calling ``check()`` (which may raise) before each look;
+        raise ``timeout_error`` naming ``what`` after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            check()
+            if time.monotonic() > deadline:
+                raise self.timeout_error(f"timed out after {timeout:.0f} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=self.spin_period)
+
+    def close(self) -> None:
+        """Destroy the node and shut its context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
