@@ -2,7 +2,7 @@
 VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
-PKGS    := icl_instruction_node icl_sim_node icl_policy_node icl_bringup
+PKGS    := icl_common icl_instruction_node icl_sim_node icl_policy_node icl_bringup
 SETUPS  := $(foreach p,$(PKGS),src/$(p)/setup.py)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp

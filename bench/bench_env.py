@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from icl_sim_node.env import ICLKitchenEnv
+from icl_sim_node.core.env import ICLKitchenEnv
 
 RESULT = Path(__file__).resolve().parent / "results" / "env.json"
 

@@ -5,8 +5,9 @@ plan). Both cases run the same checkpoint on the same frames:
 
 - ``in_process`` (the baseline): ``Policy.act(frame, stage text)`` called directly;
 - ``dds``: a ``policy_node`` process (own ROS domain, localhost discovery, Fast DDS); this script
-  plays the sim: it publishes each frame on ``/camera/image_raw`` and then its ``/sim/state``
-  document, as the sim node does, and times from the frame's publication to the arrival of the
+  plays the sim: it publishes the plan, then each frame on ``/camera/image_raw`` and its
+  ``/sim/state`` document (a ``SimState`` of the same stamp whose task is the plan), as the sim
+  node does, and times from the frame's publication to the arrival of the
   command (a ``/cmd_vel`` Twist, or a ``/gripper`` request, which it serves). Lock-step: the next
   frame goes out when the command has arrived.
 
@@ -19,7 +20,6 @@ import argparse
 import json
 import os
 import platform
-import signal
 import subprocess
 import sys
 import tempfile
@@ -33,13 +33,16 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS, ContextNode
-from icl_policy_node.policy import Policy
-from icl_policy_node.policy_loader import shipped_checkpoint_path
-from icl_policy_node.ros_conversions import image_fields
-from icl_sim_node.tasks import PAPER_INSTRUCTION
-from icl_sim_node.world import KitchenWorld, WorldConfig
+from icl_common.core import topics
+from icl_common.core.processes import ros_environment, stop_process
+from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, ContextNode
+from icl_instruction_node.core.parser import PAPER_PLAN
+from icl_instruction_node.core.plan import Plan
+from icl_policy_node.core.commands import image_fields
+from icl_policy_node.core.policy import Policy
+from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
+from icl_sim_node.core.sim_state import SimState, TaskStatus
+from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
 RESULT = Path(__file__).resolve().parent / "results" / "latency.json"
 VENV_BIN = Path(sys.executable).parent
@@ -64,14 +67,14 @@ def summary(seconds: list[float]) -> dict[str, float]:
             "mean_ms": round(float(ms.mean()), 3), "n": int(ms.size)}
 
 
-def in_process(policy: Policy, frames: list[np.ndarray], text: str, warmup: int) -> list[float]:
+def in_process(policy: Policy, frames: list[np.ndarray], plan: Plan, warmup: int) -> list[float]:
     """Seconds per ``policy.act`` call on each frame (after ``warmup`` untimed calls)."""
     for frame in frames[:warmup]:
-        policy.act(frame, text)
+        policy.act(frame, plan)
     times = []
     for frame in frames[warmup:]:
         start = time.perf_counter()
-        policy.act(frame, text)
+        policy.act(frame, plan)
         times.append(time.perf_counter() - start)
     return times
 
@@ -79,16 +82,17 @@ def in_process(policy: Policy, frames: list[np.ndarray], text: str, warmup: int)
 class FakeSim(ContextNode):
     """Publishes frames and state documents like the sim node; notes when a command arrives."""
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, plan: Plan) -> None:
         super().__init__("bench_sim", domain_id, spin_period=0.01)
-        self.camera = self.node.create_publisher(Image, "/camera/image_raw", LATCHED_QOS)
-        self.state = self.node.create_publisher(String, "/sim/state", LATCHED_QOS)
-        self.plans = self.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+        self.plan = plan
+        self.camera = self.node.create_publisher(Image, topics.CAMERA_TOPIC, LATCHED_QOS)
+        self.state = self.node.create_publisher(String, topics.SIM_STATE_TOPIC, LATCHED_QOS)
+        self.plans = self.node.create_publisher(String, topics.STAGES_TOPIC, LATCHED_QOS)
         self.commands = 0
         self.command_time = 0.0
         self.step = 0
-        self.node.create_subscription(Twist, "/cmd_vel", self._on_twist, COMMAND_QOS)
-        self.node.create_service(SetBool, "/gripper", self._on_gripper)
+        self.node.create_subscription(Twist, topics.CMD_VEL_TOPIC, self._on_twist, COMMAND_QOS)
+        self.node.create_service(SetBool, topics.GRIPPER_SERVICE, self._on_gripper)
 
     def _command(self) -> None:
         self.command_time = time.perf_counter()
@@ -107,28 +111,29 @@ class FakeSim(ContextNode):
         """Publish ``frame`` then its state document (as the sim does); returns the frame's time."""
         self.step += 1
         message = Image(**image_fields(frame))
-        message.header.stamp.sec = self.step  # distinct stamps: the policy drops re-delivered frames
+        message.header.stamp.sec = self.step  # distinct stamps: the policy pairs frame and document by stamp
+        document = SimState(step=self.step, event=event, episode=1, episode_step=self.step - 1, stamp=(self.step, 0),
+                            task=TaskStatus(self.plan, stage=-1, subtask_index=0))
         sent = time.perf_counter()
         self.camera.publish(message)
-        self.state.publish(String(data=json.dumps({"step": self.step, "event": event, "episode": 1, "task": None})))
+        self.state.publish(String(data=document.to_json()))
         return sent
 
 
 
-def over_dds(checkpoint: Path, frames: list[np.ndarray], plan_json: str, warmup: int, domain_id: int,
+def over_dds(checkpoint: Path, frames: list[np.ndarray], plan: Plan, warmup: int, domain_id: int,
              torch_threads: int, log: Path) -> list[float]:
     """Seconds from each frame's publication to the policy node's command (after ``warmup`` frames)."""
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-           "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     with open(log, "w") as output:
         node = subprocess.Popen([str(VENV_BIN / "policy_node"), "--ros-args", "-p", f"checkpoint:={checkpoint}",
                                  "-p", "max_steps:=1000000", "-p", f"torch_threads:={torch_threads}"],
-                                env=env, stdout=output, stderr=subprocess.STDOUT, start_new_session=True)
-    sim = FakeSim(domain_id)
+                                env=ros_environment(domain_id), stdout=output, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    sim = FakeSim(domain_id, plan)
     try:
         sim.spin_until(lambda: sim.plans.get_subscription_count() >= 1 and sim.camera.get_subscription_count() >= 1
                        and sim.state.get_subscription_count() >= 1, 60, "the policy node")
-        sim.plans.publish(String(data=plan_json))
+        sim.plans.publish(String(data=plan.to_json()))
         times = []
         for index, frame in enumerate(frames):
             sent = sim.publish(frame, "reset" if index == 0 else "action")
@@ -138,8 +143,7 @@ def over_dds(checkpoint: Path, frames: list[np.ndarray], plan_json: str, warmup:
         return times
     finally:
         sim.close()
-        os.killpg(node.pid, signal.SIGINT)
-        node.wait(20)
+        stop_process(node, timeout=20.0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -159,12 +163,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--frames ({args.frames}) must exceed --warmup + 1 ({args.warmup + 1})")
     torch.set_num_threads(args.torch_threads)
     policy = Policy.from_checkpoint(args.checkpoint)
-    plan = parse_instruction(PAPER_INSTRUCTION)
     frames = kitchen_frames(args.frames, policy.config.image_size, args.seed)
-    baseline = in_process(policy, frames, plan.stages[-1], args.warmup)
+    baseline = in_process(policy, frames, PAPER_PLAN, args.warmup)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as folder:
-        dds = over_dds(args.checkpoint.resolve(), frames, plan.to_json(), args.warmup, args.domain_id,
+        dds = over_dds(args.checkpoint.resolve(), frames, PAPER_PLAN, args.warmup, args.domain_id,
                        args.torch_threads, Path(folder) / "policy_node.log")
     result = {
         "benchmark": "latency",

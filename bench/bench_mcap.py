@@ -7,7 +7,7 @@ case writes the same messages to a fresh file; the figure is payload MB/s (1 MB 
 of the median of ``--repeats`` runs, with the file size relative to the payload.
 
 Cases: ``raw_write`` (baseline: the CDR bytes appended to a plain file), and the MCAP writer
-(:class:`icl_bringup.mcap_io.RecordingWriter`, 1 MiB chunks) with compression none, lz4, zstd.
+(:class:`icl_bringup.ros.mcap_io.RecordingWriter`, 1 MiB chunks) with compression none, lz4, zstd.
 Writes bench/results/mcap.json.
 """
 from __future__ import annotations
@@ -25,8 +25,8 @@ from pathlib import Path
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 
-from icl_bringup.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions
-from icl_sim_node.world import KitchenWorld, WorldConfig
+from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions
+from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
 RESULT = Path(__file__).resolve().parent / "results" / "mcap.json"
 TOPIC, TYPE = "/camera/image_raw", "sensor_msgs/msg/Image"

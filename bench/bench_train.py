@@ -1,34 +1,55 @@
-"""Training speed: environment steps with the frozen-feature cache against rendering and encoding
-every step, and DQN updates with the fused Adam step against torch's default one (same run).
+"""Training speed of the default preset against the previous way, each pair measured in one run.
 
-Env cases step the in-process backend of the kitchen with seeded random actions (``--steps`` steps,
-8 environments, stage-1 plan): ``cached`` (the trainer's path: features looked up per state key,
-after one warm-up pass over the same action sequence) and baseline ``render_encode`` (every step
-renders the camera frame and runs the sim CNN on it, what a trainer without the cache would do).
-Update cases time ``--updates`` Double-DQN updates of the full MDQN (batch 128, 5 actions) with
-``fused`` Adam (the trainer's) and baseline ``default`` Adam. One torch thread, as in training.
-Writes bench/results/train.json.
+* ``env_steps_per_s``: the in-process backend of the kitchen stepped with seeded random actions
+  (``--steps`` steps, 8 environments, stage-1 plan): ``cached`` (the trainer's path: features looked
+  up per state key, after one warm-up pass) against ``render_encode`` (every step renders the frame
+  and runs the sim CNN on it).
+* ``dqn_updates_per_s``: Double-DQN updates of the full MDQN (5 actions): ``previous`` (batch 128,
+  one float32 online forward over s and s' with autograd through both halves, ``unique(dim=0)``)
+  against ``default`` (the preset's batch and update: one graph for Q(s, .) only, row-hash unique,
+  bfloat16 autocast, Polyak target), in rounds that alternate the two; medians.
+* ``learning`` (``--learning EPISODES``): env steps per second of a stage-1 run ("find the bread",
+  no greedy checks) that learns, with the previous preset and update against the default preset.
+* ``stages`` (``--stages``): wall time until each stage of the paper's example reaches greedy
+  held-out success >= 0.95 (``icl evaluate`` of the stage's checkpoint on 150 held-out episodes),
+  one full training run each way, the same pretrained encoder for both.
+
+One torch thread (``--threads``). The JSON (bench/results/train.json) records the load average
+before and after each case: only numbers measured on an idle machine compare.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import statistics
+import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any, Iterator
 
 import numpy as np
 import torch
+from torch.nn import functional as F
 
-from icl_instruction_node.parser import parse_instruction
-from icl_policy_node.backend import InProcessBackend
-from icl_policy_node.config import TrainConfig
-from icl_policy_node.dqn import DQNLearner
-from icl_policy_node.encoders import SimCNN, build_encoder
-from icl_policy_node.model import build_q_network
-from icl_policy_node.replay import Batch
+from icl_instruction_node.core.parser import parse_instruction
+from icl_policy_node.core.encoders import SimCNN, build_encoder
+from icl_policy_node.core.model import MultimodalQNetwork, build_q_network
+from icl_policy_node.core.train_config import TrainConfig, preset
+from icl_policy_node.training import trainer as trainer_module
+from icl_policy_node.training.dqn import DQNLearner, double_dqn_targets
+from icl_policy_node.training.evaluate import evaluate
+from icl_policy_node.training.inprocess_backend import InProcessBackend
+from icl_policy_node.training.pretrain import pretrain_sim_encoder, save_encoder
+from icl_policy_node.training.replay_buffer import Batch
+from icl_policy_node.training.training_run import start_run
 
 RESULT = Path(__file__).resolve().parent / "results" / "train.json"
+#: The default preset's values before the speed and stability work (the "previous way").
+PREVIOUS_DEFAULT: dict[str, Any] = {"batch_size": 128, "updates_per_step": 0.25, "target_tau": 0.0,
+                                    "target_sync_updates": 250, "bf16_updates": False, "learning_rate_drop": 1.0}
 
 
 def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step: bool) -> float:
@@ -41,54 +62,172 @@ def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step:
         for env, action in enumerate(row):
             result = backend.step(env, int(action))
             if encode_every_step:
-                backend.cache.encoder.encode(np.array(backend.world.render_state(backend.states[env]))[None])
+                backend.cache.encoder.encode(np.array(backend.world.render_state(backend.episodes[env].state))[None])
             if result.terminated:
                 backend.reset(env, plan, env)
     return actions.size / (time.perf_counter() - start)
 
 
-def update_rate(fused: bool, updates: int) -> float:
-    """Double-DQN updates per second with fused or default Adam."""
+class PreviousLearner(DQNLearner):
+    """The update as it was before the speed work (same math, float32, hard target sync)."""
+
+    def td_loss(self, batch: Batch) -> torch.Tensor:
+        """One online forward over s and s' (autograd through both halves) and one target forward."""
+        features, next_features, tokens = map(torch.from_numpy, (batch.features, batch.next_features, batch.tokens))
+        both = _previous_forward(self.online, torch.cat([features, next_features]), torch.cat([tokens, tokens]))
+        q, next_q_online = both[: len(features)], both[len(features):].detach()
+        with torch.no_grad():
+            targets = double_dqn_targets(torch.from_numpy(batch.rewards), torch.from_numpy(batch.discounts),
+                                         next_q_online, _previous_forward(self.target, next_features, tokens))
+        chosen = q.gather(1, torch.from_numpy(batch.actions).unsqueeze(1)).squeeze(1)
+        return F.smooth_l1_loss(chosen, targets)
+
+
+def _previous_forward(network: MultimodalQNetwork, features: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+    unique, inverse = torch.unique(tokens, dim=0, return_inverse=True)
+    return network.q_from_text(features, network.encode_text(unique)[inverse])
+
+
+@contextmanager
+def previous_update(previous: bool) -> Iterator[None]:
+    """Within the block, the trainer builds :class:`PreviousLearner` (``previous``) or the current one."""
+    built = trainer_module.DQNLearner
+    trainer_module.DQNLearner = PreviousLearner if previous else DQNLearner
+    try:
+        yield
+    finally:
+        trainer_module.DQNLearner = built
+
+
+def random_batch(rng: np.random.Generator, size: int) -> Batch:
+    """A minibatch of random features, 3 distinct instructions, 5 actions."""
+    tokens = rng.integers(1, 40, (3, 16))
+    tokens[:, 12:] = 0
+    return Batch(rng.normal(size=(size, 128)).astype(np.float32), tokens[rng.integers(0, 3, size)],
+                 rng.integers(0, 5, size), rng.normal(size=size).astype(np.float32),
+                 rng.normal(size=(size, 128)).astype(np.float32), np.full(size, 0.9, dtype=np.float32))
+
+
+def make_learner(config: TrainConfig, previous: bool) -> DQNLearner:
+    """The learner of ``config`` (5 actions, random embeddings), the previous or the current update."""
+    network = build_q_network(128, np.random.default_rng(0).normal(size=(40, 50)).astype(np.float32), 5)
+    if previous:
+        return PreviousLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
+                               config.target_sync_updates)
+    return DQNLearner(network, config.optimizer, config.learning_rate, config.grad_clip, config.target_sync_updates,
+                      target_tau=config.target_tau, bf16=config.bf16_updates)
+
+
+def update_rates(configs: dict[str, tuple[TrainConfig, bool]], updates: int, rounds: int) -> dict[str, float]:
+    """Median updates/s per case over ``rounds`` alternating rounds of ``updates`` updates each."""
     rng = np.random.default_rng(0)
-    network = build_q_network(128, rng.normal(size=(40, 50)).astype(np.float32), 5)
-    learner = DQNLearner(network, "adam", 5e-4)
-    learner.optimizer = torch.optim.Adam(network.parameters(), lr=5e-4, fused=fused)
-    size = 128
-    tokens = rng.integers(1, 40, (9, 16))[rng.integers(0, 9, size)]
-    batch = Batch(rng.normal(size=(size, 128)).astype(np.float32), tokens, rng.integers(0, 5, size),
-                  rng.normal(size=size).astype(np.float32), rng.normal(size=(size, 128)).astype(np.float32),
-                  np.full(size, 0.9, dtype=np.float32))
-    learner.update(batch)
-    start = time.perf_counter()
-    for _ in range(updates):
-        learner.update(batch)
-    return updates / (time.perf_counter() - start)
+    cases = {name: (make_learner(config, previous), [random_batch(rng, config.batch_size) for _ in range(4)])
+             for name, (config, previous) in configs.items()}
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for name, (learner, batches) in cases.items():  # warm-up (allocations, oneDNN primitives)
+        for batch in batches * 3:
+            learner.update(batch)
+    for _ in range(rounds):
+        for name, (learner, batches) in cases.items():
+            start = time.perf_counter()
+            for index in range(updates):
+                learner.update(batches[index % len(batches)])
+            times[name].append(updates / (time.perf_counter() - start))
+    return {name: statistics.median(rates) for name, rates in times.items()}
+
+
+def learning_rate_case(config: TrainConfig, previous: bool, episodes: int, folder: Path) -> dict[str, float]:
+    """Env steps/s of a stage-1 run of ``episodes`` episodes that learns (no greedy checks)."""
+    config = config.replace(instruction="find the bread", stage_episodes=episodes, min_stage_episodes=episodes,
+                            runs_dir=str(folder), exp_name="previous" if previous else "default")
+    with previous_update(previous):
+        (stage,) = start_run(config, show_progress=False).stages
+    return {"env_steps": stage["env_steps"], "seconds": stage["seconds"],
+            "env_steps_per_s": round(stage["env_steps"] / stage["seconds"], 1),
+            "updates": int(stage["env_steps"] * config.updates_per_step)}
+
+
+def stages_case(config: TrainConfig, previous: bool, folder: Path, pretrain_seconds: float) -> dict[str, Any]:
+    """One full run of the paper's example; per stage its wall time (pretraining included) and the
+    greedy held-out success of its checkpoint on 150 episodes; the time each first reached 0.95."""
+    config = config.replace(runs_dir=str(folder), exp_name="previous" if previous else "default")
+    with previous_update(previous):
+        result = start_run(config, show_progress=False)
+    elapsed, stages = pretrain_seconds, []
+    for stage in result.stages:
+        elapsed += stage["seconds"]
+        report = evaluate(result.run_dir / "checkpoints" / f"stage{stage['stage']}.pt", episodes=150,
+                          stage=stage["stage"])
+        stages.append({"stage": stage["stage"], "episodes": stage["episodes"],
+                       "check_episodes": stage["check_episodes"], "wall_s": round(elapsed, 1),
+                       "heldout_success": round(report.success_rate, 3),
+                       "wall_s_to_0.95": round(elapsed, 1) if report.success_rate >= 0.95 else None})
+    return {"run_dir": str(result.run_dir), "wall_s": round(elapsed, 1), "stages": stages}
+
+
+def load_average() -> float:
+    """The 1-minute load average (another job on the machine shows here)."""
+    return round(os.getloadavg()[0], 2)
 
 
 def main() -> None:
     """Run the cases and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="vector steps per env case (x 8 environments)")
-    parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--updates", type=int, default=20, help="updates per round of an update case")
+    parser.add_argument("--rounds", type=int, default=9, help="alternating rounds of the update cases")
+    parser.add_argument("--learning", type=int, default=0, metavar="EPISODES",
+                        help="also time a learning stage-1 run of EPISODES episodes each way")
+    parser.add_argument("--stages", action="store_true", help="also time full runs of the paper's example each way")
+    parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    default = preset("default").replace(torch_threads=args.threads, device="cpu")
+    previous = default.replace(**PREVIOUS_DEFAULT)
+    result: dict[str, Any] = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+                                          "torch_threads": args.threads, "cpus": os.cpu_count()}}
     config = TrainConfig(n_envs=8)
     encoder = build_encoder("sim", SimCNN().state_dict())
     actions = np.random.default_rng(0).integers(0, 3, (args.steps, config.n_envs))
     backend = InProcessBackend.from_config(config, encoder)
+    load = load_average()
     step_rate(backend, actions, encode_every_step=False)  # warm-up: fills the feature cache
     cached = step_rate(backend, actions, encode_every_step=False)
     uncached = step_rate(backend, actions, encode_every_step=True)
     backend.close()
-    fused, default = update_rate(True, args.updates), update_rate(False, args.updates)
-    result = {
-        "machine": {"platform": platform.platform(), "processor": platform.processor(), "torch_threads": 1},
-        "env_steps_per_s": {"cached": round(cached), "render_encode": round(uncached),
-                            "speedup": round(cached / uncached, 1), "distinct_states": len(backend.cache)},
-        "dqn_updates_per_s": {"fused_adam": round(fused, 1), "default_adam": round(default, 1),
-                              "speedup": round(fused / default, 2), "batch_size": 128},
-    }
+    result["env_steps_per_s"] = {"cached": round(cached), "render_encode": round(uncached),
+                                 "speedup": round(cached / uncached, 1), "distinct_states": len(backend.cache),
+                                 "load_before_after": [load, load_average()]}
+    load = load_average()
+    rates = update_rates({"previous": (previous, True), "default": (default, False)}, args.updates, args.rounds)
+    result["dqn_updates_per_s"] = {
+        "previous": round(rates["previous"], 1), "default": round(rates["default"], 1),
+        "batch_previous_default": [previous.batch_size, default.batch_size],
+        "samples_per_s_previous_default": [round(rates["previous"] * previous.batch_size),
+                                           round(rates["default"] * default.batch_size)],
+        "speedup_samples": round(rates["default"] * default.batch_size / (rates["previous"] * previous.batch_size), 2),
+        "load_before_after": [load, load_average()]}
+    with tempfile.TemporaryDirectory() as folder:
+        encoder_path = Path(folder) / "encoder_sim.pt"
+        started = time.perf_counter()
+        if args.learning or args.stages:
+            pretrained = pretrain_sim_encoder(default.layout, default.image_size, default.pretrain_frames,
+                                              default.pretrain_epochs, default.seed)
+            save_encoder(encoder_path, pretrained, default.layout)
+        pretrain_seconds = time.perf_counter() - started
+        default, previous = (c.replace(encoder_weights=str(encoder_path)) for c in (default, previous))
+        if args.learning:
+            load = load_average()
+            result["learning"] = {name: learning_rate_case(config, name == "previous", args.learning, Path(folder))
+                                  for name, config in (("previous", previous), ("default", default))}
+            result["learning"]["load_before_after"] = [load, load_average()]
+        if args.stages:
+            load = load_average()
+            result["stages"] = {"pretrain_s": round(pretrain_seconds, 1)} | {
+                name: stages_case(config, name == "previous", Path(folder), pretrain_seconds)
+                for name, config in (("previous", previous), ("default", default))}
+            result["stages"]["load_before_after"] = [load, load_average()]
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))

@@ -1,10 +1,45 @@
-"""Shared pytest fixtures (rclpy is imported only by the tests that use ROS)."""
+"""Pytest fixtures shared by several test modules (rclpy, torch and the trainer are imported
+only by the fixtures that need them). Helpers that are no fixtures: :mod:`ros_harness` (ROS
+processes and clients) and :mod:`policy_fixtures` (training settings, graph helpers).
+"""
 from __future__ import annotations
 
-from typing import Iterator
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING, Iterator
 
 import pytest
 
+if TYPE_CHECKING:
+    from ros_harness import TestClient
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """A checkpoint of a seconds-long training run on the paper's instruction (seeded; one per
+    session): a real, loadable checkpoint with all five actions, not a good policy."""
+    from icl_policy_node.core.train_config import TrainConfig
+    from icl_policy_node.training.training_run import start_run
+    from policy_fixtures import TINY_TRAINING
+
+    folder = tmp_path_factory.mktemp("tiny_run")
+    result = start_run(TrainConfig(runs_dir=str(folder), seed=3, **TINY_TRAINING), show_progress=False,
+                       run_dir=folder / "run")
+    yield result.model_path
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def encoder_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Untrained (seeded) sim-encoder weights: enough for tests of the trainer's mechanics."""
+    import torch
+
+    from icl_policy_node.core.encoders import SimCNN
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("encoder") / "encoder_sim.pt"
+    torch.save(SimCNN().state_dict(), path)
+    return path
 
 
 @pytest.fixture

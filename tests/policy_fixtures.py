@@ -1,18 +1,24 @@
-"""Fixtures of the policy-node, trainer-node and graph tests: a small trained checkpoint, ROS args.
-
-``tiny_checkpoint`` trains the paper's instruction for a few episodes per stage with the trainer
-engineer's API (about 10 s on one core): a real, loadable checkpoint with all five actions, not
-a good policy. Tests that need a policy that succeeds use the shipped checkpoint instead.
+"""Helpers of the training, policy-node, trainer-node and graph tests: quick training settings,
+ROS args, the graph's outputs. Their fixtures (``tiny_checkpoint``, ``encoder_file``) are in
+conftest.py; ``tiny_checkpoint`` trains with :data:`TINY_TRAINING` (about 10 s on one core).
+Tests that need a policy that succeeds use the shipped checkpoint instead.
 """
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import TYPE_CHECKING, Any, Iterable
 
-import pytest
+from icl_sim_node.core.sim_state import SimState
 
+if TYPE_CHECKING:
+    from icl_policy_node.core.train_config import TrainConfig
+
+#: A two-stage instruction for tests of the trainer's mechanics.
+TWO_STAGES = "find the bread, take it"
+#: Sim seed of the graph tests with ``tiny_checkpoint``: from its start poses (the first two
+#: episodes') that policy neither fails (a wrong pick) nor succeeds within 30 steps.
+TINY_SIM_SEED = 2
 #: Training settings of a run that takes seconds (every stage, two episodes each).
 TINY_TRAINING: dict[str, Any] = {
     "objects": (), "stage_episodes": 2, "min_stage_episodes": 0, "pretrain_frames": 60, "pretrain_epochs": 1,
@@ -35,30 +41,28 @@ def ros_args(**parameters: Any) -> list[str]:
                              for part in ("-p", f"{name}:={_parameter_text(value)}")]
 
 
-@pytest.fixture(scope="session")
-def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
-    """A checkpoint of a seconds-long training run on the paper's instruction (seeded)."""
-    from icl_policy_node.config import TrainConfig
-    from icl_policy_node.session import start_run
+def tiny_config(runs_dir: Path, encoder_file: Path, **changes: object) -> "TrainConfig":
+    """A quick config on the tiny layout (64 px, 4 envs, short stages)."""
+    from icl_policy_node.core.train_config import TrainConfig
 
-    folder = tmp_path_factory.mktemp("tiny_run")
-    result = start_run(TrainConfig(runs_dir=str(folder), seed=3, **TINY_TRAINING), show_progress=False,
-                       run_dir=folder / "run")
-    yield result.model_path
-    shutil.rmtree(folder, ignore_errors=True)
+    base = TrainConfig(instruction=TWO_STAGES, objects=("bread", "vase"), layout="tiny", image_size=64,
+                       encoder_weights=str(encoder_file), runs_dir=str(runs_dir), exp_name="test", seed=3,
+                       n_envs=4, maxtime=25, stage_episodes=40, min_stage_episodes=10, learning_starts=64,
+                       batch_size=32, replay_capacity=5_000, checkpoint_every=15, epsilon_decay_fraction=0.5,
+                       success_window=20, greedy_check_every=10)
+    return base.replace(**changes)
 
 
-def states_of(messages: Iterable[Any]) -> list[dict[str, Any]]:
-    """The JSON documents of a list of std_msgs/String messages."""
-    return [json.loads(message.data) for message in messages]
+def states_of(messages: Iterable[Any]) -> list[SimState]:
+    """The ``/sim/state`` documents of a list of std_msgs/String messages."""
+    return [SimState.from_json(message.data) for message in messages]
 
 
 def paper_plan_json() -> str:
     """The plan of the paper's example instruction, as the instruction node publishes it."""
-    from icl_instruction_node.parser import parse_instruction
-    from icl_sim_node.tasks import PAPER_INSTRUCTION
+    from icl_instruction_node.core.parser import PAPER_PLAN
 
-    return parse_instruction(PAPER_INSTRUCTION).to_json()
+    return PAPER_PLAN.to_json()
 
 
 def start_graph(client: Any) -> tuple[dict[str, list], Any]:
@@ -67,7 +71,7 @@ def start_graph(client: Any) -> tuple[dict[str, list], Any]:
     from geometry_msgs.msg import Twist
     from std_msgs.msg import String
 
-    from icl_instruction_node.ros_common import LATCHED_QOS
+    from icl_common.ros.nodes import LATCHED_QOS
     from ros_harness import collect
 
     received = {"states": collect(client, String, "/sim/state"), "status": collect(client, String, "/policy/status"),

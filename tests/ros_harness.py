@@ -3,23 +3,28 @@
 Each test gets its own ROS domain (``ros_domain`` fixture in conftest.py), discovery stays on
 localhost, every node runs in its own process (:class:`NodeProcess`) and is stopped on exit even
 when the test fails, and waiting is always "until a condition holds, or a timeout" — never a
-fixed sleep.
+fixed sleep. :func:`node_in_process` builds a node in the test process instead, on a context of
+its own, for calling its callbacks directly (:func:`capture_publishers` keeps what it publishes).
 """
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections import defaultdict
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Iterator, Sequence
+from unittest import mock
 
-from icl_instruction_node.ros_common import ContextNode
+from icl_common.core.processes import ros_environment, stop_process
+from icl_common.ros.nodes import ContextNode
+from icl_sim_node.core.sim_state import SimState
 
 VENV_BIN = Path(sys.executable).parent
 _domain_ids = itertools.count(1 + os.getpid() % 40)
@@ -28,18 +33,6 @@ _domain_ids = itertools.count(1 + os.getpid() % 40)
 def next_domain_id() -> int:
     """A ROS domain id that no other test in this run uses (1..100)."""
     return 1 + (next(_domain_ids) - 1) % 100
-
-
-def ros_environment(domain_id: int) -> dict[str, str]:
-    """The environment for a node process on ``domain_id``, discovery limited to localhost."""
-    env = dict(os.environ)
-    env.update(
-        ROS_DOMAIN_ID=str(domain_id),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
-        PYTHONUNBUFFERED="1",
-    )
-    return env
 
 
 class NodeProcess:
@@ -77,18 +70,7 @@ class NodeProcess:
         """Send ``sig``, wait, escalate to SIGTERM then SIGKILL; return the exit code."""
         if self.process is None:
             return None
-        for signum, wait in ((sig, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-            if self.process.poll() is not None:
-                break
-            try:
-                os.killpg(self.process.pid, signum)
-            except ProcessLookupError:
-                break
-            try:
-                self.process.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        return self.process.poll()
+        return stop_process(self.process, sig, timeout)
 
     def log(self) -> str:
         """Everything the process printed so far."""
@@ -102,6 +84,36 @@ class NodeProcess:
         self.stop()
         if exc_info[0] is not None:
             print(f"--- log of {' '.join(self.argv)} ---\n{self.log()}", file=sys.stderr)
+
+
+@contextmanager
+def node_in_process(domain_id: int, make_node: Callable[[Any], Any], *ros_args: str) -> Iterator[Any]:
+    """The node ``make_node(context)`` builds in this process on an rclpy context of its own
+    (domain ``domain_id``, discovery on localhost, ``ros_args`` such as ``-p name:=value``, logs at
+    FATAL only), destroyed and shut down afterwards: for calling a node's callbacks directly."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    with mock.patch.dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"):  # rcl reads it in init
+        rclpy.init(context=context, domain_id=domain_id, args=["test", "--ros-args", "--log-level", "fatal", *ros_args])
+    try:
+        node = make_node(context)
+        try:
+            yield node
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def capture_publishers(node: Any) -> dict[str, list]:
+    """Replace the ``publish`` of every publisher of ``node`` by an append to a list: topic -> messages
+    (nothing goes out on DDS)."""
+    published: dict[str, list] = defaultdict(list)
+    for publisher in node.publishers:
+        publisher.publish = published[publisher.topic_name].append
+    return published
 
 
 class TestClient(ContextNode):
@@ -168,12 +180,12 @@ def sync_with_sim(client: TestClient, states: list, timeout: float = 30.0) -> No
     """
     from std_msgs.msg import String
 
-    from icl_instruction_node.ros_common import LATCHED_QOS
+    from icl_common.ros.nodes import LATCHED_QOS
 
     already = len(states)
 
     def answered() -> bool:
-        return any(json.loads(m.data)["event"] == "plan_error" for m in states[already:])
+        return any(SimState.from_json(m.data).event == "plan_error" for m in states[already:])
 
     probe = client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
     probe.publish(String(data='{"sync probe": true}'))
@@ -192,9 +204,9 @@ class SimEndpoints:
     gripper: Any  # std_srvs/SetBool client
     reset: Any  # std_srvs/Trigger client
 
-    def latest(self) -> dict:
+    def latest(self) -> SimState:
         """The last ``/sim/state`` document."""
-        return json.loads(self.states[-1].data)
+        return SimState.from_json(self.states[-1].data)
 
 
 def connect_sim(client: TestClient, timeout: float = 30.0) -> SimEndpoints:
@@ -207,7 +219,7 @@ def connect_sim(client: TestClient, timeout: float = 30.0) -> SimEndpoints:
     from std_msgs.msg import String
     from std_srvs.srv import SetBool, Trigger
 
-    from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+    from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS
 
     sim = SimEndpoints(
         images=collect(client, Image, "/camera/image_raw"),

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from icl_bringup import bench
+from icl_bringup.core import bench
 
 WRITES_JSON = '''import json, sys
 from pathlib import Path

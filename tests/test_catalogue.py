@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import pytest
 
-from icl_instruction_node.catalogue import ALL_OBJECTS, PAPER_OBJECTS, PICKABLE, RECEPTACLES, place_relation
-from icl_sim_node.layouts import KITCHEN_LAYOUTS, LAYOUTS, Layout, get_layout
-from icl_sim_node.objects import BACKGROUND_SEG_ID, COLOURS, FURNITURE, SEG_IDS, furniture_parts, item_parts
-from icl_sim_node.world import KitchenWorld, WorldConfig, WorldState
+from icl_instruction_node.core.catalogue import ALL_OBJECTS, PAPER_OBJECTS, PICKABLE, RECEPTACLES, place_relation
+from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, LAYOUTS, Layout, get_layout
+from icl_sim_node.core.objects import BACKGROUND_SEG_ID, COLOURS, FURNITURE, SEG_IDS, furniture_parts, item_parts
+from icl_sim_node.core.world import KitchenWorld, WorldConfig, WorldState
 
 
 def test_every_catalogue_object_has_a_unique_segmentation_id_and_colour() -> None:
@@ -67,9 +67,9 @@ def test_bad_layouts_are_errors(plan: tuple[str, ...], items: dict, message: str
 
 
 def test_default_topic_and_service_names_are_design_md_s() -> None:
-    from icl_instruction_node import topics
-    from icl_instruction_node.instruction_node import InstructionNodeConfig
-    from icl_sim_node.sim_bridge import SimNodeConfig
+    from icl_common.core import topics
+    from icl_instruction_node.ros.instruction_node import InstructionNodeConfig
+    from icl_sim_node.core.sim_config import SimNodeConfig
 
     # DESIGN.md, "ROS graph": icl_sim, icl_instruction, icl_policy, icl_trainer
     assert topics.DESIGN_TOPICS == ("/camera/image_raw", "/odom", "/sim/state", "/cmd_vel", "/instruction",

@@ -6,13 +6,13 @@ from pathlib import Path
 import pytest
 import torch
 
-from icl_instruction_node.tokenizer import build_vocabulary
-from icl_sim_node.tasks import PAPER_PLAN
-from icl_policy_node.checkpoint import (FORMAT_VERSION, Checkpoint, CheckpointError, export_policy, load_checkpoint,
+from icl_instruction_node.core.parser import PAPER_PLAN
+from icl_instruction_node.core.tokenizer import build_vocabulary
+from icl_policy_node.core.checkpoint import (FORMAT_VERSION, Checkpoint, CheckpointError, export_policy, load_checkpoint,
                                         save_checkpoint)
-from icl_policy_node.config import TrainConfig
-from icl_policy_node.encoders import SimCNN
-from icl_policy_node.model import build_q_network
+from icl_policy_node.core.train_config import TrainConfig
+from icl_policy_node.core.encoders import SimCNN
+from icl_policy_node.core.model import build_q_network
 
 
 def make_checkpoint(n_actions: int = 5, stage: int = 3, config: TrainConfig | None = None) -> Checkpoint:
@@ -70,6 +70,16 @@ def test_truncated_and_corrupt_files_are_clear_errors(tmp_path: Path) -> None:
         load_checkpoint(path)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_an_empty_or_barely_started_file_names_its_reason(tmp_path: Path) -> None:
+    path = tmp_path / "model.pt"
+    path.write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"is empty \(0 bytes\): truncated, or still being written$"):
+        load_checkpoint(path)
+    path.write_bytes(b"\x80\x02")  # a pickle cut after its header: torch's EOFError has no message
+    with pytest.raises(CheckpointError, match=r"is corrupt or truncated: EOFError$"):
+        load_checkpoint(path)
 
 
 def test_a_plain_state_dict_is_not_a_checkpoint(tmp_path: Path) -> None:

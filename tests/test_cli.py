@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from icl_bringup import cli
+from icl_bringup.core import cli
 
 ICL = str(Path(sys.executable).parent / "icl")
 
@@ -38,7 +38,7 @@ def test_every_subcommand_resolves_to_a_function() -> None:
 def test_icl_help_from_the_console_script_imports_no_job_module() -> None:
     result = subprocess.run([ICL, "--help"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and "commands:" in result.stdout and result.stderr == ""
-    probe = "import sys; from icl_bringup import cli; cli.main(['--help']); print(sorted(m for m in ('torch', 'rclpy', 'pybullet') if m in sys.modules))"
+    probe = "import sys; from icl_bringup.core import cli; cli.main(['--help']); print(sorted(m for m in ('torch', 'rclpy', 'pybullet') if m in sys.modules))"
     imported = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
     assert imported.stdout.splitlines()[-1] == "[]", imported.stderr
 
@@ -55,11 +55,11 @@ def test_an_unknown_command_exits_2_naming_it_and_the_choices(name: str, capsys:
 def test_a_command_whose_module_is_not_installed_is_a_clear_error(monkeypatch: pytest.MonkeyPatch,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setitem(cli.SUBCOMMANDS, "ghost", ("icl_bringup.no_such_module:main", "missing"))
-    monkeypatch.setitem(cli.SUBCOMMANDS, "hollow", ("icl_bringup.cli:no_such_function", "missing main"))
+    monkeypatch.setitem(cli.SUBCOMMANDS, "hollow", ("icl_bringup.core.cli:no_such_function", "missing main"))
     assert cli.main(["ghost"]) == 2
     assert capsys.readouterr().err == "icl: command 'ghost' is not available: module icl_bringup.no_such_module is not installed\n"
     assert cli.main(["hollow"]) == 2
-    assert "icl_bringup.cli:no_such_function is not defined" in capsys.readouterr().err
+    assert "icl_bringup.core.cli:no_such_function is not defined" in capsys.readouterr().err
 
 
 def test_a_missing_import_inside_an_installed_module_is_not_hidden(monkeypatch: pytest.MonkeyPatch) -> None:

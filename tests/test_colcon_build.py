@@ -26,7 +26,8 @@ EXECUTABLES = {
     ("icl_policy_node", "trainer"),
     ("icl_bringup", "record"),
 }
-PACKAGES = sorted({package for package, _ in EXECUTABLES})
+#: Every package of ros_ws/src: those with executables and icl_common (a library only).
+PACKAGES = sorted({package for package, _ in EXECUTABLES} | {"icl_common"})
 
 
 @pytest.fixture(scope="module")
@@ -42,29 +43,33 @@ def install_base(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "install"
 
 
+@pytest.mark.slow
 def test_every_package_is_built(install_base: Path) -> None:
     for package in PACKAGES:
         assert (install_base / package / "share" / "ament_index" / "resource_index" / "packages" / package).is_file()
         assert (install_base / package / "share" / package / "package.xml").is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("package", "executable"), sorted(EXECUTABLES))
 def test_executable_lands_where_ros2_run_finds_it(install_base: Path, package: str, executable: str) -> None:
     path = install_base / package / "lib" / package / executable
     assert path.is_file() and os.access(path, os.X_OK), f"{path} missing or not executable"
 
 
+@pytest.mark.slow
 def test_bringup_installs_its_params_and_launch_file(install_base: Path) -> None:
     share = install_base / "icl_bringup" / "share" / "icl_bringup"
     assert (share / "config" / "sim.yaml").is_file()
     assert (share / "launch" / "icl.launch.py").is_file()
 
 
+@pytest.mark.slow
 def test_installed_recorder_runs_from_the_install_base(install_base: Path) -> None:
     site_packages = sorted(install_base.glob("*/lib/python3*/site-packages"))
     assert len(site_packages) == len(PACKAGES), site_packages
     environment = dict(os.environ, PYTHONPATH=os.pathsep.join(str(path) for path in site_packages))
-    probe = "import icl_bringup.recorder as r; print(r.__file__)"
+    probe = "import icl_bringup.ros.recorder as r; print(r.__file__)"
     imported = subprocess.run([sys.executable, "-c", probe], env=environment, capture_output=True, text=True, timeout=60)
     assert imported.returncode == 0, imported.stderr
     assert Path(imported.stdout.strip()).is_relative_to(install_base)

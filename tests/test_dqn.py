@@ -1,13 +1,14 @@
-"""Double-DQN targets, the Huber TD update, target sync, NaN handling, epsilon-greedy."""
+"""Double-DQN targets, the Huber TD update, target sync and Polyak averaging, bf16 updates, NaN
+handling, epsilon-greedy."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
 
-from icl_policy_node.dqn import DQNLearner, NonFiniteLossError, double_dqn_targets
-from icl_policy_node.model import build_q_network
-from icl_policy_node.replay import Batch
+from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError, double_dqn_targets, polyak_update
+from icl_policy_node.core.model import build_q_network
+from icl_policy_node.training.replay_buffer import Batch
 
 FEATURE_DIM = 8
 
@@ -49,6 +50,7 @@ def test_loss_is_huber_of_the_double_dqn_error() -> None:
     torch.testing.assert_close(learner.td_loss(batch), expected)
 
 
+@pytest.mark.slow
 def test_updates_fit_a_fixed_batch_and_sync_the_target() -> None:
     learner = make_learner(optimizer="adam", learning_rate=1e-3, target_sync_updates=5)
     batch = make_batch()
@@ -120,3 +122,38 @@ def test_state_dict_round_trip() -> None:
     batch = make_batch(seed=1)
     assert copy.updates == 1
     assert learner.update(batch) == pytest.approx(copy.update(batch))
+
+
+def test_polyak_update_by_hand() -> None:
+    target, online = torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)
+    with torch.no_grad():
+        target.weight.copy_(torch.tensor([[1.0, 2.0]]))
+        target.bias.fill_(4.0)
+        online.weight.copy_(torch.tensor([[3.0, 0.0]]))
+        online.bias.fill_(0.0)
+    polyak_update(target, online, 0.25)  # 0.75 * target + 0.25 * online
+    torch.testing.assert_close(target.weight, torch.tensor([[1.5, 1.5]]))
+    torch.testing.assert_close(target.bias, torch.tensor([3.0]))
+    polyak_update(target, online, 1.0)
+    torch.testing.assert_close(target.weight, online.weight)
+
+
+def test_polyak_target_follows_every_update_and_never_hard_syncs() -> None:
+    learner = make_learner(optimizer="adam", learning_rate=1e-3, target_sync_updates=1, target_tau=0.1)
+    batch = make_batch()
+    before = learner.target.value.weight.detach().clone()
+    learner.update(batch)  # online moved; target = 0.9 * old target + 0.1 * new online
+    expected = 0.9 * before + 0.1 * learner.online.value.weight.detach()
+    torch.testing.assert_close(learner.target.value.weight, expected)
+    assert not torch.equal(learner.target.value.weight, learner.online.value.weight)
+
+
+def test_bf16_updates_give_nearly_the_float32_loss_and_float32_weights() -> None:
+    batch = make_batch(64)
+    exact = make_learner().td_loss(batch)
+    learner = make_learner(bf16=True)
+    approximate = learner.td_loss(batch)
+    assert approximate.dtype == torch.float32
+    assert approximate.item() == pytest.approx(exact.item(), rel=0.05)
+    learner.update(batch)
+    assert all(p.dtype == torch.float32 for p in learner.online.parameters())

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from icl_instruction_node.catalogue import ALL_OBJECTS
-from icl_sim_node.objects import SEG_IDS
-from icl_sim_node.world import KitchenWorld, WorldConfig
-from icl_policy_node.encoders import EncoderError, ResNet18, SimCNN, build_encoder, load_encoder
-from icl_policy_node.features import FeatureCache
-from icl_policy_node.pretrain import GRID, collect_frames, frame_labels, pretrain_sim_encoder, save_encoder
+from icl_instruction_node.core.catalogue import ALL_OBJECTS
+from icl_sim_node.core.objects import SEG_IDS
+from icl_sim_node.core.world import KitchenWorld, WorldConfig
+from icl_policy_node.core.encoders import EncoderError, ResNet18, SimCNN, build_encoder, load_encoder
+from icl_policy_node.core.features import FeatureCache
+from icl_policy_node.training.pretrain import GRID, collect_frames, frame_labels, pretrain_sim_encoder, save_encoder
 
 #: A sample of torchvision resnet18 state-dict keys and shapes.
 TORCHVISION_KEYS = {
@@ -92,6 +92,7 @@ def test_sim_encoder_resizes_and_rejects_bad_images() -> None:
         encoder.encode(images(1).astype(np.float32))
 
 
+@pytest.mark.slow
 def test_feature_cache_encodes_each_state_once() -> None:
     encoder = build_encoder("sim", SimCNN().state_dict())
     cache = FeatureCache(encoder)
@@ -124,6 +125,7 @@ def test_labels_come_from_the_segmentation_and_visibility() -> None:
         assert 0.0 <= labels[-1] <= 1.0
 
 
+@pytest.mark.slow
 def test_frames_are_distinct_states_and_pretraining_fits_them(tmp_path: Path) -> None:
     images, labels = collect_frames("tiny", 64, 40, seed=0)
     assert images.shape == (40, 64, 64, 3) and images.dtype == np.uint8

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from icl_instruction_node.plan import InstructionError
-from icl_sim_node.env import ENV_ID, ICLKitchenEnv
-from icl_sim_node.tasks import PAPER_PLAN, RewardConfig
-from icl_sim_node.world import Pose
+from icl_instruction_node.core.parser import PAPER_PLAN
+from icl_instruction_node.core.plan import InstructionError
+from icl_sim_node.core.env import ENV_ID, ICLKitchenEnv
+from icl_sim_node.core.tasks import RewardConfig
+from icl_sim_node.core.world import Pose
 
 
 def make(**kwargs: object) -> ICLKitchenEnv:

@@ -6,13 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from icl_sim_node.oracle import shortest_actions
-from icl_sim_node.world import KitchenWorld, WorldConfig
-from icl_policy_node import evaluate as evaluate_module
-from icl_policy_node.backend import InProcessBackend, split_start_poses
-from icl_policy_node.checkpoint import save_checkpoint
-from icl_policy_node.config import TrainConfig
-from icl_policy_node.policy import Policy
+from icl_sim_node.core.world import KitchenWorld, WorldConfig
+from icl_policy_node.training import evaluate as evaluate_module
+from icl_policy_node.training.inprocess_backend import InProcessBackend
+from icl_sim_node.core.episode import StartSampler
+from icl_policy_node.core.checkpoint import save_checkpoint
+from icl_policy_node.core.train_config import TrainConfig
+from icl_policy_node.core.policy import Policy
 from test_checkpoint import make_checkpoint
 
 CONFIG = TrainConfig(layout="tiny", image_size=64, objects=("bread", "vase"), maxtime=30)
@@ -25,8 +25,8 @@ def checkpoint_path(tmp_path: Path) -> Path:
 
 def test_held_out_poses_are_fixed_and_disjoint_from_training() -> None:
     with KitchenWorld(WorldConfig(layout="tiny", image_size=64)) as world:
-        split = split_start_poses(world, 0.2)
-        again = split_start_poses(world, 0.2)
+        split = {name: StartSampler(world, 0.2).poses(name) for name in ("train", "heldout", "all")}
+        again = {name: StartSampler(world, 0.2).poses(name) for name in ("train", "heldout", "all")}
         assert split == again
         assert not set(split["train"]) & set(split["heldout"])
         assert sorted(split["train"] + split["heldout"]) == split["all"] == sorted(world.free_poses())
@@ -55,10 +55,7 @@ def test_an_oracle_policy_has_success_and_spl_one(checkpoint_path: Path, monkeyp
         return backend
 
     def oracle_action(self: Policy, features: object, plan: object) -> tuple[int, list[float]]:
-        world = backends[0].world
-        world.set_state(backends[0].states[0])
-        progress = backends[0].verifiers[0].subtask_index
-        return shortest_actions(world, plan, progress)[0], []
+        return backends[0].episodes[0].oracle_actions()[0], []
 
     monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))
     monkeypatch.setattr(Policy, "act_features", oracle_action)

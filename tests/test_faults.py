@@ -85,14 +85,16 @@ def test_sim_node_survives_malformed_input(ros_domain: int, ros_client) -> None:
     from std_msgs.msg import String
     from std_srvs.srv import SetBool, Trigger
 
-    from icl_sim_node.sim_bridge import SimNodeConfig, check_twist, discrete_primitive
+    from icl_sim_node.core.sim_config import SimNodeConfig
+    from icl_sim_node.core.sim_state import SimState
+    from icl_sim_node.core.twist_motion import check_twist, discrete_primitive
     from ros_harness import NodeProcess, connect_sim
 
     rng = random.Random(SEED)
     args = ["--ros-args", "-p", "layout:=tiny", "-p", "image_size:=32"]
     with NodeProcess("sim_node", ros_domain, args) as sim:
         endpoints = connect_sim(ros_client)
-        images, states = endpoints.images, endpoints.states
+        images, states, latest = endpoints.images, endpoints.states, endpoints.latest
         cmd_vel, plans, gripper, reset = endpoints.cmd_vel, endpoints.plans, endpoints.gripper, endpoints.reset
 
         def one_input() -> FaultInput:
@@ -111,10 +113,10 @@ def test_sim_node_survives_malformed_input(ros_domain: int, ros_client) -> None:
                 return FaultInput(lambda: gripper.call_async(request), answered=True)
             return FaultInput(lambda: reset.call_async(Trigger.Request()), answered=True)
 
-        start_step = json.loads(states[-1].data)["step"]
+        start_step = latest().step
 
         def replies() -> int:  # documents since the sync probe's answer
-            return json.loads(states[-1].data)["step"] - start_step
+            return latest().step - start_step
 
         inputs = [one_input() for _ in range(N_INPUTS)]
         answered, futures = send_all(ros_client, inputs, replies)
@@ -127,7 +129,7 @@ def test_sim_node_survives_malformed_input(ros_domain: int, ros_client) -> None:
         answer = ros_client.call(reset, Trigger.Request())
         assert answer.success, answer.message
         ros_client.spin_until(lambda: len(images) > frames_before, 15, "a new frame after the final reset")
-        ros_client.spin_until(lambda: json.loads(states[-1].data)["event"] == "reset", 15, "the reset state")
-        events = {json.loads(m.data)["event"] for m in states}
+        ros_client.spin_until(lambda: latest().event == "reset", 15, "the reset state")
+        events = {SimState.from_json(m.data).event for m in states}
         assert "plan_error" in events
         assert "non-finite component ignored" in sim.log()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from icl_bringup import graph_demo
+from icl_bringup.ros import graph_demo
 
 
 def _executable(path: Path) -> Path:

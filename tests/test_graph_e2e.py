@@ -8,7 +8,6 @@ with the seconds-long training run of :mod:`policy_fixtures` (any checkpoint wil
 """
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
@@ -20,14 +19,17 @@ from pathlib import Path
 import pytest
 from std_msgs.msg import String
 
-from icl_bringup.mcap_io import iter_records
-from icl_instruction_node.ros_common import COMMAND_QOS
-from icl_policy_node.checkpoint import load_checkpoint
-from icl_policy_node.policy_loader import shipped_checkpoint_path
-from icl_sim_node.tasks import PAPER_INSTRUCTION
-from policy_fixtures import last_status, ros_args, start_graph, states_of, tiny_checkpoint  # noqa: F401  (a fixture)
-from ros_harness import NodeProcess, ros_environment, wait_for_subscribers
+from icl_bringup.ros.mcap_io import iter_records
+from icl_common.core.processes import ros_environment, stop_process
+from icl_common.ros.nodes import COMMAND_QOS
+from icl_policy_node.core.checkpoint import load_checkpoint
+from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
+from icl_instruction_node.core.parser import PAPER_INSTRUCTION, PAPER_PLAN
+from icl_sim_node.core.sim_state import TaskStatus
+from policy_fixtures import last_status, ros_args, start_graph, states_of
+from ros_harness import NodeProcess, wait_for_subscribers
 
+pytestmark = pytest.mark.ros
 SHIPPED = shipped_checkpoint_path()
 needs_shipped = pytest.mark.skipif(not SHIPPED.is_file(), reason=f"the shipped checkpoint {SHIPPED} is not there yet")
 #: Sim seeds (start poses) tried, in order, for the first one the shipped policy solves in process.
@@ -36,23 +38,24 @@ SEEDS = range(10)
 
 def greedy_rollout(checkpoint: Path, seed: int, max_steps: int = 200) -> int | None:
     """Steps the policy needs in process, from the start pose of a sim node with ``seed`` (None: no success)."""
-    from icl_instruction_node.parser import parse_instruction
-    from icl_policy_node.policy import Policy
-    from icl_sim_node.tasks import TaskVerifier
-    from icl_sim_node.world import KitchenWorld, WorldConfig
+    from icl_instruction_node.core.parser import parse_instruction
+    from icl_policy_node.core.policy import Policy
+    from icl_sim_node.core.sim_config import SimNodeConfig
+    from icl_sim_node.core.sim_session import SimSession
+    from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
     policy = Policy.from_checkpoint(checkpoint)
     plan = parse_instruction(PAPER_INSTRUCTION)
     config = WorldConfig(layout=policy.config.layout, image_size=policy.config.image_size, seed=seed)
     with KitchenWorld(config) as world:
-        world.reset(seed=seed)  # what the sim node does at start
-        verifier = TaskVerifier(plan)
-        verifier.reset(world)
+        session = SimSession(world, start_set=SimNodeConfig().start_set, seed=seed)  # what the sim node does
+        session.reset()
+        session.set_plan(plan.to_json())  # the plan restarts the unmoved first episode by the start rule
         for step in range(1, max_steps + 1):
-            action, _ = policy.act(world.render(), plan.stages[-1])
-            event = verifier.update(world, world.step(action))
-            if event.done:
-                return step if event.success else None
+            action, _ = policy.act(world.render(), plan)
+            _, document = session.act(action)
+            if document.task is not None and document.task.done:
+                return step if document.task.success else None
     return None
 
 
@@ -68,10 +71,11 @@ def solved_start() -> tuple[int, int]:
 
 def demo_command(out: Path, domain_id: int, *args: str) -> list[str]:
     """argv of the graph demo in this venv."""
-    return [sys.executable, "-m", "icl_bringup.graph_demo", "--out", str(out), "--domain-id", str(domain_id), *args]
+    return [sys.executable, "-m", "icl_bringup.ros.graph_demo", "--out", str(out), "--domain-id", str(domain_id), *args]
 
 
 @needs_shipped
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_paper_instruction_succeeds_through_instruction_policy_and_sim_nodes(ros_domain, ros_client, solved_start):
     seed, in_process_steps = solved_start
@@ -86,13 +90,13 @@ def test_paper_instruction_succeeds_through_instruction_policy_and_sim_nodes(ros
         wait_for_subscribers(ros_client, instruction)
         instruction.publish(String(data=PAPER_INSTRUCTION))
 
-        def task() -> dict:
-            states = [s for s in states_of(received["states"]) if s.get("task")]
-            return states[-1]["task"] if states else {}
+        def task() -> TaskStatus | None:
+            tasks = [s.task for s in states_of(received["states"]) if s.task is not None]
+            return tasks[-1] if tasks else None
 
-        ros_client.spin_until(lambda: task().get("done"), 120, "the task to end")
+        ros_client.spin_until(lambda: task() is not None and task().done, 120, "the task to end")
         ros_client.spin_until(lambda: last_status(received).get("done"), 10, "the policy to stop")
-        assert task()["success"] and task()["subtask_index"] == 4, task()
+        assert task().plan == PAPER_PLAN and task().success and task().subtask_index == 4, task()
         status = last_status(received)
         assert status["reason"] == "success", status
         assert status["step"] == in_process_steps, "the graph takes the very steps of the in-process rollout"
@@ -100,6 +104,7 @@ def test_paper_instruction_succeeds_through_instruction_policy_and_sim_nodes(ros
 
 
 @needs_shipped
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_demo_prints_each_stage_and_saves_the_recording_and_pictures(ros_domain, tmp_path, solved_start):
     seed, in_process_steps = solved_start
@@ -131,6 +136,7 @@ def children_of(pid: int) -> set[int]:
     return children
 
 
+@pytest.mark.slow  # tiny_checkpoint trains
 def test_demo_stops_every_node_it_started_when_terminated(ros_domain, tmp_path, tiny_checkpoint):
     demo = subprocess.Popen(demo_command(tmp_path, ros_domain, "--checkpoint", str(tiny_checkpoint),
                                          "--max-steps", "100000", "--timeout", "120"),
@@ -147,9 +153,7 @@ def test_demo_stops_every_node_it_started_when_terminated(ros_domain, tmp_path, 
         assert demo.wait(60) == 130, demo.stdout.read()
         assert not [pid for pid in nodes if Path(f"/proc/{pid}").exists()], "a node outlived the demo"
     finally:
-        if demo.poll() is None:
-            os.killpg(demo.pid, signal.SIGKILL)
-        demo.wait()
+        stop_process(demo)
 
 
 def test_demo_rejects_a_missing_checkpoint_with_status_2(tmp_path):

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.plan import Plan
-from ros_harness import NodeProcess, ros_environment
+from icl_common.core.processes import ros_environment
+from icl_instruction_node.core.parser import parse_instruction
+from icl_instruction_node.core.plan import Plan
+from ros_harness import NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -59,7 +60,7 @@ def test_bad_timeout_is_a_usage_error(ros_domain: int, timeout: str) -> None:
     ("--error-topic", "/instruction/", "must not end with a forward slash"),
 ])
 def test_bad_topic_name_is_a_usage_error(option: str, name: str, reason: str, capsys: pytest.CaptureFixture[str]) -> None:
-    from icl_bringup.instruct import main
+    from icl_bringup.ros.instruct import main
 
     with pytest.raises(SystemExit) as exited:
         main(["find the bread", option, name])

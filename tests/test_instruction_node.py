@@ -6,8 +6,8 @@ import json
 import pytest
 from std_msgs.msg import String
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.ros_common import COMMAND_QOS, LATCHED_QOS
+from icl_instruction_node.core.parser import parse_instruction
+from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS
 from ros_harness import NodeProcess, TestClient
 
 pytestmark = pytest.mark.ros
@@ -95,7 +95,8 @@ def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int
                                                                  parameter: str, named: str) -> None:
     import subprocess
 
-    from ros_harness import VENV_BIN, ros_environment
+    from icl_common.core.processes import ros_environment
+    from ros_harness import VENV_BIN
 
     result = subprocess.run([str(VENV_BIN / command[0]), *command[1:], "--ros-args", "-p", parameter],
                             env=ros_environment(ros_domain), capture_output=True, text=True, timeout=60)

@@ -1,4 +1,5 @@
-"""``icl replay``: a recording is republished, typed from its schema names, with its timing."""
+"""``icl replay``: a recording is republished, typed from its schema names, with its timing; a
+crafted one imports nothing but installed message packages and its undecodable messages are skipped."""
 from __future__ import annotations
 
 import signal
@@ -9,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icl_bringup.mcap_io import RecordingWriter
+from icl_bringup.ros.mcap_io import RecordingWriter
 
 pytestmark = pytest.mark.ros
 
@@ -40,6 +41,7 @@ def _receive_times(messages: list, times: list) -> callable:
     return on_message
 
 
+@pytest.mark.slow
 def test_replay_republishes_every_message_with_its_timing(ros_domain: int, ros_client, tmp_path: Path) -> None:
     from sensor_msgs.msg import Image
     from std_msgs.msg import String
@@ -93,7 +95,7 @@ def test_replay_names_a_missing_recording(tmp_path: Path) -> None:
 ])
 def test_replay_of_a_file_that_is_no_recording_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                                  content: bytes, named: str) -> None:
-    from icl_bringup import replay
+    from icl_bringup.ros import mcap_replay as replay
 
     corrupt = tmp_path / "corrupt.mcap"
     corrupt.write_bytes(content)
@@ -102,8 +104,8 @@ def test_replay_of_a_file_that_is_no_recording_is_a_clear_error(tmp_path: Path, 
 
 
 def test_a_cut_off_recording_replays_what_it_holds_and_an_empty_one_says_so(tmp_path: Path) -> None:
-    from icl_bringup.mcap_io import iter_records
-    from icl_bringup.replay import load_messages
+    from icl_bringup.ros.mcap_io import iter_records
+    from icl_bringup.ros.mcap_replay import load_messages
 
     recording = tmp_path / "run.mcap"
     _make_recording(recording)
@@ -119,7 +121,7 @@ def test_a_cut_off_recording_replays_what_it_holds_and_an_empty_one_says_so(tmp_
 
 def test_replay_names_the_topics_a_recording_holds_when_none_is_wanted(tmp_path: Path,
                                                                        capsys: pytest.CaptureFixture[str]) -> None:
-    from icl_bringup import replay
+    from icl_bringup.ros import mcap_replay as replay
 
     recording = tmp_path / "run.mcap"
     _make_recording(recording)
@@ -136,7 +138,7 @@ def test_replay_names_the_topics_a_recording_holds_when_none_is_wanted(tmp_path:
 ])
 def test_bad_replay_options_exit_2_naming_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                      options: list[str], named: str) -> None:
-    from icl_bringup import replay
+    from icl_bringup.ros import mcap_replay as replay
 
     recording = tmp_path / "run.mcap"
     _make_recording(recording)
@@ -146,10 +148,87 @@ def test_bad_replay_options_exit_2_naming_the_value(tmp_path: Path, capsys: pyte
 
 
 def test_bad_ros_arguments_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from icl_bringup import replay
+    from icl_bringup.ros import mcap_replay as replay
 
     recording = tmp_path / "run.mcap"
     _make_recording(recording)
     with pytest.raises(SystemExit) as exited:
         replay.main([str(recording), "--ros-args", "-p"])
     assert exited.value.code == 2 and "icl replay: error: bad ROS arguments: " in capsys.readouterr().err
+
+
+def _crafted_recording(path: Path, schema_name: str, payloads: list[bytes], topic: str = "/chatter") -> None:
+    """An MCAP file written with the mcap library alone: one channel whose schema is named
+    ``schema_name``, carrying ``payloads`` as they are."""
+    from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
+    from mcap.writer import Writer
+
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile=Profile.ROS2, library="crafted")
+        schema = writer.register_schema(schema_name, SchemaEncoding.ROS2, b"string data\n")
+        channel = writer.register_channel(topic, MessageEncoding.CDR, schema)
+        for i, payload in enumerate(payloads):
+            writer.add_message(channel, log_time=i * 1000, data=payload, publish_time=i * 1000)
+        writer.finish()
+
+
+@pytest.mark.parametrize("schema_name", ["this/msg/X", "antigravity/msg/Fly", "os/msg/PathLike", "../../tmp/msg/X",
+                                         "icl_common/msg/X", "std_msgs/msg/__class__", "Image", "std_msgs/msg/Nope"])
+def test_replay_imports_only_installed_message_packages(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                        schema_name: str) -> None:
+    import sys
+
+    from icl_bringup.ros import mcap_replay as replay
+
+    recording = tmp_path / "crafted.mcap"
+    _crafted_recording(recording, schema_name, [b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00"])
+    assert replay.main([str(recording)]) == 1
+    assert repr(schema_name) in capsys.readouterr().err  # the error names the schema
+    assert "this" not in sys.modules and "antigravity" not in sys.modules
+
+
+def test_messages_whose_cdr_does_not_deserialize_are_skipped_and_counted(tmp_path: Path,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from icl_bringup.ros.mcap_replay import channels_of, deserializable, load_messages
+
+    good = serialize_message(String(data="hello"))
+    recording = tmp_path / "mixed.mcap"
+    _crafted_recording(recording, "std_msgs/msg/String", [good, good[:5], b"", b"\xff" * 64, good])
+    messages = load_messages(recording, None)
+    kept = deserializable(messages, channels_of(messages), recording)
+    assert [m.cdr for m in kept] == [good, good]
+    assert "skipped 3 of 5 messages whose CDR does not deserialize as their type (the first on /chatter at " \
+           "log time 1000); --raw publishes them" in capsys.readouterr().err
+    broken = tmp_path / "broken.mcap"
+    _crafted_recording(broken, "std_msgs/msg/String", [b"", b"\x01"])
+    messages = load_messages(broken, None)
+    with pytest.raises(ValueError, match="holds nothing to replay \\(no message deserializes as its type\\)"):
+        deserializable(messages, channels_of(messages), broken)
+
+
+@pytest.mark.parametrize("raw", [False, True])
+def test_replay_publishes_malformed_cdr_only_with_raw(ros_domain: int, ros_client, tmp_path: Path, raw: bool) -> None:
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from ros_harness import NodeProcess, icl_command
+
+    good = serialize_message(String(data="hello"))
+    payloads = [good, b"\x00\x01\x00\x00\xff\xff\xff\x7f", good]
+    recording = tmp_path / "mixed.mcap"
+    _crafted_recording(recording, "std_msgs/msg/String", payloads)
+    received: list = []
+    ros_client.node.create_subscription(String, "/chatter", received.append, 10, raw=True)
+    args = [str(recording), "--wait-for-subscribers", "30", *(["--raw"] if raw else [])]
+    with NodeProcess(icl_command("replay", *args), ros_domain) as replay:
+        ros_client.spin_until(lambda: not replay.alive(), 40, "the replay to finish")
+        ros_client.spin_until(lambda: len(received) >= (3 if raw else 2), 10, "the replayed messages")
+        assert replay.process.returncode == 0
+        assert ("skipped 1 of 3 messages" in replay.log()) != raw
+    expected = payloads if raw else [good, good]
+    assert [data[:len(sent)] for data, sent in zip(received, expected)] == expected  # DDS pads to 4 bytes
+    assert len(received) == len(expected)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from icl_policy_node.model import PAD_ID, build_q_network, make_target
+from icl_policy_node.core.model import PAD_ID, build_q_network, make_target
 
 FEATURE_DIM = 12
 
@@ -94,3 +94,25 @@ def test_bad_shapes_are_clear_errors(embedding: np.ndarray) -> None:
         build_q_network(FEATURE_DIM, embedding, 0)
     with pytest.raises(ValueError, match="embedding_matrix must be"):
         build_q_network(FEATURE_DIM, np.zeros(5, dtype=np.float32), 3)
+
+
+def test_unique_rows_matches_torch_unique(monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.core import model
+
+    ids = tokens(3)[torch.tensor([2, 0, 0, 1, 2, 2, 1])]
+    unique, inverse = model.unique_rows(ids)
+    assert torch.equal(unique[inverse], ids) and len(unique) == 3
+    expected, _ = torch.unique(ids, dim=0, return_inverse=True)
+    assert sorted(map(tuple, unique.tolist())) == sorted(map(tuple, expected.tolist()))
+    # a hash collision (all multipliers equal here, so permuted rows collide) falls back to unique(dim=0)
+    monkeypatch.setattr(model, "_HASH_MULTIPLIERS", torch.ones(64, dtype=torch.long))
+    swapped = torch.tensor([[3, 5, 0], [5, 3, 0], [3, 5, 0]])
+    unique, inverse = model.unique_rows(swapped)
+    assert torch.equal(unique[inverse], swapped) and len(unique) == 2
+
+
+def test_forward_is_text_features_then_q_from_text(embedding: np.ndarray) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 3)
+    features, ids = torch.randn(5, FEATURE_DIM), tokens(5)
+    torch.testing.assert_close(net(features, ids), net.q_from_text(features, net.text_features(ids)))
+    torch.testing.assert_close(net.text_features(ids)[1], net.encode_text(ids[1:2])[0])

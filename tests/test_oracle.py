@@ -6,12 +6,12 @@ import random
 
 import pytest
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.plan import Plan, Subtask
-from icl_sim_node.layouts import LAYOUTS
-from icl_sim_node.oracle import Oracle, shortest_actions
-from icl_sim_node.tasks import PAPER_PLAN, TaskVerifier, action_count
-from icl_sim_node.world import KitchenWorld, WorldConfig, WorldState
+from icl_instruction_node.core.parser import PAPER_PLAN, parse_instruction
+from icl_instruction_node.core.plan import Pick, Place, Plan
+from icl_sim_node.core.layouts import LAYOUTS
+from icl_sim_node.core.oracle import Oracle, shortest_actions
+from icl_sim_node.core.tasks import TaskVerifier
+from icl_sim_node.core.world import KitchenWorld, WorldConfig, WorldState
 
 #: Between them, every verb: find, pick (take/grab), goto, place in (fridge) and on (plate).
 PLANS: tuple[Plan, ...] = (
@@ -28,7 +28,8 @@ def run(world: KitchenWorld, plan: Plan, actions: list[int]) -> list:
     return [verifier.update(world, world.step(action)) for action in actions]
 
 
-@pytest.mark.parametrize("layout", list(LAYOUTS))
+@pytest.mark.parametrize("layout", [layout if layout == "tiny" else pytest.param(layout, marks=pytest.mark.slow)
+                                    for layout in LAYOUTS])  # 5-9 s each but the tiny one
 def test_oracle_completes_every_stage_of_every_plan_from_seeded_starts(layout: str) -> None:
     rng = random.Random(layout)
     with KitchenWorld(WorldConfig(layout=layout, image_size=32)) as world:
@@ -42,7 +43,7 @@ def test_oracle_completes_every_stage_of_every_plan_from_seeded_starts(layout: s
                     actions = oracle.actions_from(start)
                     assert actions is not None, f"{layout}: {plan.text!r} unsolvable from {start}"
                     assert len(actions) == oracle.distance(start)
-                    assert all(0 <= a < action_count(plan) for a in actions)
+                    assert all(0 <= a < plan.n_actions for a in actions)
                     events = run(world, plan, actions)
                     assert all(not e.done for e in events[:-1])
                     assert events[-1].success if events else oracle.distance(start) == 0
@@ -77,7 +78,7 @@ def test_shortest_actions_from_the_middle_of_an_episode() -> None:
 
 def test_oracle_says_none_for_an_impossible_plan() -> None:
     impossible = Plan("take the bread, put the apple on the table",
-                      (Subtask("pick", "bread"), Subtask("place", "apple", "table", "on")), ("a", "b"))
+                      (Pick("bread"), Place("apple", "table", "on")))
     with KitchenWorld(WorldConfig(layout="tiny", image_size=32)) as world:
         world.reset(seed=1)
         assert shortest_actions(world, impossible) is None

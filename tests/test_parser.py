@@ -3,16 +3,17 @@ from __future__ import annotations
 
 import pytest
 
-from icl_instruction_node.catalogue import ALL_OBJECTS, PICKABLE
-from icl_instruction_node.parser import MAX_LENGTH, parse_instruction
-from icl_instruction_node.plan import InstructionError, Plan, Subtask
+from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE
+from icl_instruction_node.core.parser import MAX_LENGTH, PAPER_INSTRUCTION, PAPER_PLAN, parse_instruction
+from icl_instruction_node.core.plan import Find, Goto, InstructionError, Pick, Place, Plan
 
 PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
+#: The paper's Table II as the parser renders it: canonical text, lower case whatever the input's case.
 TABLE_II = (
-    "Find the bread",
-    "Find the bread, take it",
-    "Find the bread, take it, go to the fridge",
-    "Find the bread, take it, go to the fridge, and place the bread inside",
+    "find the bread",
+    "find the bread, take it",
+    "find the bread, take it, go to the fridge",
+    "find the bread, take it, go to the fridge, and place the bread inside",
 )
 
 
@@ -20,43 +21,48 @@ def test_table_ii_stages_exactly() -> None:
     plan = parse_instruction(PAPER_EXAMPLE)
     assert plan.stages == TABLE_II
     assert plan.text == PAPER_EXAMPLE
+    assert plan.model_text == TABLE_II[-1] == PAPER_INSTRUCTION
+    assert plan == PAPER_PLAN and PAPER_PLAN.text == PAPER_INSTRUCTION
     assert plan.subtasks == (
-        Subtask("find", "bread"),
-        Subtask("pick", "bread"),
-        Subtask("goto", "fridge"),
-        Subtask("place", "bread", "fridge", "in"),
+        Find("bread"),
+        Pick("bread"),
+        Goto("fridge"),
+        Place("bread", "fridge", "in"),
     )
 
 
-def test_table_ii_without_final_period_and_lower_case() -> None:
+def test_table_ii_without_final_period_and_in_any_case() -> None:
     assert parse_instruction(TABLE_II[-1]).stages == TABLE_II
-    assert parse_instruction(PAPER_EXAMPLE.lower()).stages == tuple(s.lower() for s in TABLE_II)
+    assert parse_instruction(PAPER_EXAMPLE.lower()).stages == TABLE_II
+    assert parse_instruction(PAPER_EXAMPLE.upper()).stages == TABLE_II
 
 
 def test_each_stage_text_parses_to_the_stage_plan() -> None:
     plan = parse_instruction(PAPER_EXAMPLE)
     for k, stage_text in enumerate(plan.stages):
-        assert parse_instruction(stage_text).subtasks == plan.stage(k).subtasks
+        assert parse_instruction(stage_text) == plan.stage(k)
+        assert plan.stage(k).model_text == stage_text
 
 
 def test_plan_survives_json() -> None:
     plan = parse_instruction(PAPER_EXAMPLE)
-    assert Plan.from_json(plan.to_json()) == plan
+    back = Plan.from_json(plan.to_json())
+    assert back == plan and (back.text, back.stages) == (PAPER_EXAMPLE, TABLE_II)
 
 
 # Table I: the two the world can do, and the first unsupported part of each of the others.
 TABLE_I_PLANS = {
     PAPER_EXAMPLE: (
-        Subtask("find", "bread"),
-        Subtask("pick", "bread"),
-        Subtask("goto", "fridge"),
-        Subtask("place", "bread", "fridge", "in"),
+        Find("bread"),
+        Pick("bread"),
+        Goto("fridge"),
+        Place("bread", "fridge", "in"),
     ),
     "Search for the apple, grab it, move to the table, and put the apple on the plate.": (
-        Subtask("find", "apple"),
-        Subtask("pick", "apple"),
-        Subtask("goto", "table"),
-        Subtask("place", "apple", "plate", "on"),
+        Find("apple"),
+        Pick("apple"),
+        Goto("table"),
+        Place("apple", "plate", "on"),
     ),
 }
 TABLE_I_ERRORS = {
@@ -138,7 +144,7 @@ def test_objects_the_world_lacks(phrase: str, name: str) -> None:
 
 
 def test_it_is_the_last_named_object_for_pick() -> None:
-    assert parse_instruction("find the mug, go to the sink, find the cup, take it").subtasks[-1] == Subtask("pick", "cup")
+    assert parse_instruction("find the mug, go to the sink, find the cup, take it").subtasks[-1] == Pick("cup")
 
 
 def test_pick_of_a_receptacle_names_it() -> None:
@@ -149,19 +155,19 @@ def test_pick_of_a_receptacle_names_it() -> None:
 
 def test_place_it_means_the_object_in_hand() -> None:
     plan = parse_instruction("find the bread, take it, go to the fridge, and place it inside")
-    assert plan.subtasks[-1] == Subtask("place", "bread", "fridge", "in")
+    assert plan.subtasks[-1] == Place("bread", "fridge", "in")
 
 
 def test_place_without_relation_word_uses_the_catalogue() -> None:
-    assert parse_instruction("take the cup, go to the sink, put it").subtasks[-1] == Subtask("place", "cup", "sink", "on")
-    assert parse_instruction("take the cup, find the fridge, put it").subtasks[-1] == Subtask(
-        "place", "cup", "fridge", "in"
+    assert parse_instruction("take the cup, go to the sink, put it").subtasks[-1] == Place("cup", "sink", "on")
+    assert parse_instruction("take the cup, find the fridge, put it").subtasks[-1] == Place(
+        "cup", "fridge", "in"
     )
 
 
 def test_place_uses_last_receptacle_target_not_last_target() -> None:
     plan = parse_instruction("go to the table, find the apple, take it, place it on")
-    assert plan.subtasks[-1] == Subtask("place", "apple", "table", "on")
+    assert plan.subtasks[-1] == Place("apple", "table", "on")
 
 
 def test_relation_comes_from_the_word() -> None:
@@ -171,7 +177,7 @@ def test_relation_comes_from_the_word() -> None:
 
 def test_bring_it_to_is_goto() -> None:
     plan = parse_instruction("grab the kettle, bring it to the sink")
-    assert plan.subtasks == (Subtask("pick", "kettle"), Subtask("goto", "sink"))
+    assert plan.subtasks == (Pick("kettle"), Goto("sink"))
 
 
 @pytest.mark.parametrize(
@@ -215,7 +221,7 @@ def test_non_text_is_an_instruction_error(value: object) -> None:
 
 def test_longest_allowed_instruction_parses() -> None:
     text = "find the bread".ljust(MAX_LENGTH, " ")
-    assert parse_instruction(text).subtasks == (Subtask("find", "bread"),)
+    assert parse_instruction(text).subtasks == (Find("bread"),)
 
 
 def test_error_messages_are_ascii_even_for_non_ascii_input() -> None:

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from icl_instruction_node.parse_cli import main
-from icl_instruction_node.plan import Plan, Subtask
+from icl_instruction_node.core.parse_cli import main
+from icl_instruction_node.core.plan import Find, Plan
 
 PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
 
@@ -22,11 +22,11 @@ def test_prints_the_plan_as_json(capsys: pytest.CaptureFixture[str]) -> None:
 def test_stages_one_per_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([PAPER_EXAMPLE, "--stages"]) == 0
     assert capsys.readouterr().out.splitlines() == [
-        "Find the bread",
-        "Find the bread, take it",
-        "Find the bread, take it, go to the fridge",
-        "Find the bread, take it, go to the fridge, and place the bread inside",
-    ]
+        "find the bread",
+        "find the bread, take it",
+        "find the bread, take it, go to the fridge",
+        "find the bread, take it, go to the fridge, and place the bread inside",
+    ]  # the canonical stage texts (Table II), whatever the input's case
 
 
 def test_unparsable_exits_1_with_the_message_on_stderr(capsys: pytest.CaptureFixture[str]) -> None:
@@ -40,7 +40,7 @@ def test_icl_parse_runs_from_the_dispatcher() -> None:
     icl = Path(sys.executable).parent / "icl"
     result = subprocess.run([str(icl), "parse", "find", "the", "mug"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
-    assert Plan.from_json(result.stdout).subtasks == (Subtask("find", "mug"),)
+    assert Plan.from_json(result.stdout).subtasks == (Find("mug"),)
     failed = subprocess.run([str(icl), "parse", "go to the pot"], capture_output=True, text=True, timeout=60)
     assert failed.returncode == 1 and "unsupported object 'pot'" in failed.stderr
 

@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import string
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.plan import InstructionError, Plan
-from icl_instruction_node.synonyms import (
+from icl_instruction_node.core.parser import parse_instruction
+from icl_instruction_node.core.plan import InstructionError, Plan
+from icl_instruction_node.core.synonyms import (
     DETERMINERS,
     OBJECT_FORMS,
     PRONOUNS,
@@ -17,7 +18,7 @@ from icl_instruction_node.synonyms import (
     UNSUPPORTED_RELATIONS,
     VERB_PHRASES,
 )
-from icl_instruction_node.tokenizer import STOP_WORDS
+from icl_instruction_node.core.tokenizer import STOP_WORDS
 
 FAST = dict(deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 VOCABULARY = sorted(
@@ -48,7 +49,8 @@ sentence_like = st.lists(
 ).map(lambda clauses: "".join(f"{verb} {rest}{sep}" for verb, rest, sep in clauses))
 
 def check(text: object) -> None:
-    """A plan whose stages grow clause by clause, or the parser's own error with an ASCII message."""
+    """A plan whose stages grow clause by clause and whose canonical text parses back to it, or the
+    parser's own error with an ASCII message."""
     try:
         plan = parse_instruction(text)  # type: ignore[arg-type]
     except InstructionError as error:
@@ -56,7 +58,7 @@ def check(text: object) -> None:
         return
     assert isinstance(plan, Plan) and len(plan.stages) == len(plan.subtasks) >= 1
     assert all(later.startswith(earlier) for earlier, later in zip(plan.stages, plan.stages[1:]))
-    assert plan.stages[-1] in plan.text
+    assert parse_instruction(plan.model_text) == plan and plan.text == text.strip()
 
 
 @settings(max_examples=3000, **FAST)
@@ -77,6 +79,7 @@ def test_word_salad(text: str) -> None:
     check(text)
 
 
+@pytest.mark.slow  # 2,500 parses of whole sentences: 4-6 s
 @settings(max_examples=2500, **FAST)
 @given(sentence_like)
 def test_verb_led_clauses(text: str) -> None:

@@ -1,79 +1,75 @@
-"""A table of paraphrases and the plans they must give (synonyms, plurals, separators)."""
+"""A table of paraphrases and the plans they must give (synonyms, plurals, separators), and their canonical text."""
 from __future__ import annotations
 
 import pytest
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.plan import Subtask
+from icl_instruction_node.core.parser import parse_instruction
+from icl_instruction_node.core.plan import Find, Goto, Pick, Place, Subtask
 
-F, P, G = "find", "pick", "goto"
-BREAD_TO_FRIDGE = (Subtask(P, "bread"), Subtask(G, "fridge"), Subtask("place", "bread", "fridge", "in"))
-
-
-def place(obj: str, receptacle: str, relation: str) -> Subtask:
-    return Subtask("place", obj, receptacle, relation)
+F, P, G = Find, Pick, Goto
+BREAD_TO_FRIDGE = (P("bread"), G("fridge"), Place("bread", "fridge", "in"))
 
 
 PARAPHRASES: list[tuple[str, tuple[Subtask, ...]]] = [
-    ("find the bread", (Subtask(F, "bread"),)),
-    ("Search for the apple", (Subtask(F, "apple"),)),
-    ("look for a mug", (Subtask(F, "mug"),)),
-    ("locate the vase.", (Subtask(F, "vase"),)),
-    ("Identify the kettle!", (Subtask(F, "kettle"),)),
-    ("spot the ladle", (Subtask(F, "ladle"),)),
-    ("please find the potato", (Subtask(F, "potato"),)),
-    ("find the potatoes", (Subtask(F, "potato"),)),
-    ("find the shelves", (Subtask(F, "shelf"),)),
-    ("find the cupboard", (Subtask(F, "shelf"),)),
-    ("find the refrigerator", (Subtask(F, "fridge"),)),
-    ("go to the counter", (Subtask(G, "countertop"),)),
-    ("move to the kitchen counter", (Subtask(G, "countertop"),)),
-    ("head to the countertop", (Subtask(G, "countertop"),)),
-    ("walk to the sink", (Subtask(G, "sink"),)),
-    ("navigate to the stove", (Subtask(G, "stove"),)),
-    ("go back to the dining table", (Subtask(G, "table"),)),
-    ("approach the cooker", (Subtask(G, "stove"),)),
-    ("get to the plate", (Subtask(G, "plate"),)),
-    ("find the bowl and take it", (Subtask(F, "bowl"), Subtask(P, "bowl"))),
-    ("find the bowl then grab it", (Subtask(F, "bowl"), Subtask(P, "bowl"))),
-    ("find the bowl and then pick it up", (Subtask(F, "bowl"), Subtask(P, "bowl"))),
-    ("find the bowl; pick up the bowl", (Subtask(F, "bowl"), Subtask(P, "bowl"))),
-    ("Find the bowl. Get it.", (Subtask(F, "bowl"), Subtask(P, "bowl"))),
-    ("locate the cups, take them", (Subtask(F, "cup"), Subtask(P, "cup"))),
-    ("pick an apple", (Subtask(P, "apple"),)),
-    ("pick the apple up", (Subtask(P, "apple"),)),
-    ("grab the loaf of bread", (Subtask(P, "bread"),)),
-    ("take the coffee mug", (Subtask(P, "mug"),)),
+    ("find the bread", (F("bread"),)),
+    ("Search for the apple", (F("apple"),)),
+    ("look for a mug", (F("mug"),)),
+    ("locate the vase.", (F("vase"),)),
+    ("Identify the kettle!", (F("kettle"),)),
+    ("spot the ladle", (F("ladle"),)),
+    ("please find the potato", (F("potato"),)),
+    ("find the potatoes", (F("potato"),)),
+    ("find the shelves", (F("shelf"),)),
+    ("find the cupboard", (F("shelf"),)),
+    ("find the refrigerator", (F("fridge"),)),
+    ("go to the counter", (G("countertop"),)),
+    ("move to the kitchen counter", (G("countertop"),)),
+    ("head to the countertop", (G("countertop"),)),
+    ("walk to the sink", (G("sink"),)),
+    ("navigate to the stove", (G("stove"),)),
+    ("go back to the dining table", (G("table"),)),
+    ("approach the cooker", (G("stove"),)),
+    ("get to the plate", (G("plate"),)),
+    ("find the bowl and take it", (F("bowl"), P("bowl"))),
+    ("find the bowl then grab it", (F("bowl"), P("bowl"))),
+    ("find the bowl and then pick it up", (F("bowl"), P("bowl"))),
+    ("find the bowl; pick up the bowl", (F("bowl"), P("bowl"))),
+    ("Find the bowl. Get it.", (F("bowl"), P("bowl"))),
+    ("locate the cups, take them", (F("cup"), P("cup"))),
+    ("pick an apple", (P("apple"),)),
+    ("pick the apple up", (P("apple"),)),
+    ("grab the loaf of bread", (P("bread"),)),
+    ("take the coffee mug", (P("mug"),)),
     ("take the bread, go to the fridge, put it inside", BREAD_TO_FRIDGE),
     ("take the bread, go to the fridge, put it in", BREAD_TO_FRIDGE),
     ("take the bread, go to the fridge and drop it", BREAD_TO_FRIDGE),
-    ("take the bread and put it into the fridge", (Subtask(P, "bread"), place("bread", "fridge", "in"))),
-    ("take the bread and place it inside the refrigerator", (Subtask(P, "bread"), place("bread", "fridge", "in"))),
-    ("take the bread and put it inside of the fridge", (Subtask(P, "bread"), place("bread", "fridge", "in"))),
-    ("grab the apple, put the apple on the plate", (Subtask(P, "apple"), place("apple", "plate", "on"))),
-    ("grab the apple, put it onto the table", (Subtask(P, "apple"), place("apple", "table", "on"))),
-    ("grab the apple, set it down on top of the counter", (Subtask(P, "apple"), place("apple", "countertop", "on"))),
-    ("grab the apple, leave it on the shelf", (Subtask(P, "apple"), place("apple", "shelf", "on"))),
-    ("grab the apple, put down the apple on the stove", (Subtask(P, "apple"), place("apple", "stove", "on"))),
+    ("take the bread and put it into the fridge", (P("bread"), Place("bread", "fridge", "in"))),
+    ("take the bread and place it inside the refrigerator", (P("bread"), Place("bread", "fridge", "in"))),
+    ("take the bread and put it inside of the fridge", (P("bread"), Place("bread", "fridge", "in"))),
+    ("grab the apple, put the apple on the plate", (P("apple"), Place("apple", "plate", "on"))),
+    ("grab the apple, put it onto the table", (P("apple"), Place("apple", "table", "on"))),
+    ("grab the apple, set it down on top of the counter", (P("apple"), Place("apple", "countertop", "on"))),
+    ("grab the apple, leave it on the shelf", (P("apple"), Place("apple", "shelf", "on"))),
+    ("grab the apple, put down the apple on the stove", (P("apple"), Place("apple", "stove", "on"))),
     (
         "grab the apple, go to the sink, and put it down",
-        (Subtask(P, "apple"), Subtask(G, "sink"), place("apple", "sink", "on")),
+        (P("apple"), G("sink"), Place("apple", "sink", "on")),
     ),
-    ("grab the cup, bring it to the sink", (Subtask(P, "cup"), Subtask(G, "sink"))),
-    ("grab the cup, carry it to the table", (Subtask(P, "cup"), Subtask(G, "table"))),
-    ("grab the cup, take it to the shelf", (Subtask(P, "cup"), Subtask(G, "shelf"))),
-    ("grab the cup, bring the cup to the shelf", (Subtask(P, "cup"), Subtask(G, "shelf"))),
-    ("find the fridge and go to it", (Subtask(F, "fridge"), Subtask(G, "fridge"))),
+    ("grab the cup, bring it to the sink", (P("cup"), G("sink"))),
+    ("grab the cup, carry it to the table", (P("cup"), G("table"))),
+    ("grab the cup, take it to the shelf", (P("cup"), G("shelf"))),
+    ("grab the cup, bring the cup to the shelf", (P("cup"), G("shelf"))),
+    ("find the fridge and go to it", (F("fridge"), G("fridge"))),
     (
         "first find the vase, next take it, then walk to the table, finally place it on the table please",
-        (Subtask(F, "vase"), Subtask(P, "vase"), Subtask(G, "table"), place("vase", "table", "on")),
+        (F("vase"), P("vase"), G("table"), Place("vase", "table", "on")),
     ),
     (
         "take the mug, put it in the sink, take the kettle, put it on the stove",
-        (Subtask(P, "mug"), place("mug", "sink", "in"), Subtask(P, "kettle"), place("kettle", "stove", "on")),
+        (P("mug"), Place("mug", "sink", "in"), P("kettle"), Place("kettle", "stove", "on")),
     ),
-    ("FIND THE BREAD, TAKE IT", (Subtask(F, "bread"), Subtask(P, "bread"))),
-    ("  find   the  bread ,  take   it  ", (Subtask(F, "bread"), Subtask(P, "bread"))),
+    ("FIND THE BREAD, TAKE IT", (F("bread"), P("bread"))),
+    ("  find   the  bread ,  take   it  ", (F("bread"), P("bread"))),
 ]
 
 
@@ -85,5 +81,28 @@ def test_table_has_at_least_40_paraphrases() -> None:
 def test_paraphrase(text: str, expected: tuple[Subtask, ...]) -> None:
     plan = parse_instruction(text)
     assert plan.subtasks == expected
+    assert plan.text == text.strip()
     assert len(plan.stages) == len(expected)
-    assert plan.stages[-1] == text.strip().rstrip(".!")
+    assert parse_instruction(plan.model_text) == plan  # the canonical text means the same
+
+
+#: Paraphrases and the canonical text the parser renders for them (what the model reads).
+CANONICAL: list[tuple[str, str]] = [
+    ("Search for the apple, grab it, move to the table, and put the apple on the plate.",
+     "find the apple, take it, go to the table, and place the apple on the plate"),
+    ("find the bowl then grab it", "find the bowl, take it"),
+    ("  FIND THE POTATOES  ", "find the potato"),
+    ("grab the cup, bring it to the sink", "take the cup, go to the sink"),
+    ("find the fridge and go to it", "find the fridge, go to the fridge"),
+    ("take the bread, go to the fridge and drop it", "take the bread, go to the fridge, and place the bread inside"),
+    ("grab the apple, go to the sink, and put it down", "take the apple, go to the sink, and place the apple on it"),
+    ("take the mug, put it in the sink, take the kettle, put it on the stove",
+     "take the mug, place the mug in the sink, take the kettle, and place the kettle on the stove"),
+]
+
+
+@pytest.mark.parametrize(("text", "canonical"), CANONICAL, ids=[text for text, _ in CANONICAL])
+def test_paraphrases_render_canonically(text: str, canonical: str) -> None:
+    plan = parse_instruction(text)
+    assert plan.model_text == canonical
+    assert all(later.startswith(earlier) for earlier, later in zip(plan.stages, plan.stages[1:]))

@@ -1,4 +1,4 @@
-"""The greedy policy of a checkpoint: raw image + plan or stage text -> (action, Q-values)."""
+"""The greedy policy of a checkpoint: raw image + plan -> (action, Q-values)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,11 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from icl_instruction_node.plan import InstructionError
-from icl_sim_node.tasks import PAPER_PLAN
-from icl_policy_node.checkpoint import CheckpointError, save_checkpoint
-from icl_sim_node.tasks import action_count
-from icl_policy_node.policy import Policy
+from icl_instruction_node.core.parser import PAPER_PLAN, parse_instruction
+from icl_policy_node.core.checkpoint import CheckpointError, save_checkpoint
+from icl_policy_node.core.policy import Policy
 from test_checkpoint import make_checkpoint
 
 
@@ -27,7 +25,7 @@ def camera_image(seed: int = 0, size: int = 64) -> np.ndarray:
 def test_act_runs_encoder_then_q_network(policy_path: Path) -> None:
     policy = Policy.from_checkpoint(policy_path)
     image = camera_image()
-    action, q_values = policy.act(image, "find the bread")
+    action, q_values = policy.act(image, parse_instruction("find the bread"))
     assert len(q_values) == 3 and action in (0, 1, 2)
     assert action == int(np.argmax(q_values))
     with torch.no_grad():
@@ -41,12 +39,13 @@ def test_stage_decides_how_many_actions_are_allowed(policy_path: Path) -> None:
     policy = Policy.from_checkpoint(policy_path)
     image = camera_image(1)
     for stage, n_actions in enumerate((3, 4, 4, 5)):
-        assert action_count(PAPER_PLAN.stage(stage)) == n_actions
+        assert PAPER_PLAN.stage(stage).n_actions == n_actions
         action, q_values = policy.act(image, PAPER_PLAN.stage(stage))
         assert len(q_values) == n_actions and 0 <= action < n_actions
-    _, from_text = policy.act(image, PAPER_PLAN.stages[3])
+    _, from_paraphrase = policy.act(image, parse_instruction("Locate the bread. Grab it, walk to the refrigerator "
+                                                             "and put it inside!"))
     _, from_plan = policy.act(image, PAPER_PLAN)
-    assert from_text == pytest.approx(from_plan)
+    assert from_paraphrase == pytest.approx(from_plan)  # one structure, one model text
 
 
 def test_bad_images_are_clear_errors(policy_path: Path) -> None:
@@ -54,13 +53,15 @@ def test_bad_images_are_clear_errors(policy_path: Path) -> None:
     bad_images = [camera_image(size=128), camera_image().astype(np.float32), camera_image()[:, :, 0], [[0, 0, 0]]]
     for image in bad_images:
         with pytest.raises(ValueError, match=r"image must be a \(64, 64, 3\) uint8 array"):
-            policy.act(image, "find the bread")
+            policy.act(image, PAPER_PLAN.stage(0))
 
 
 def test_bad_plans_are_clear_errors(tmp_path: Path) -> None:
     policy = Policy.from_checkpoint(save_checkpoint(tmp_path / "stage1.pt", make_checkpoint(n_actions=3, stage=0)))
-    with pytest.raises(InstructionError, match="slice"):
-        policy.act(camera_image(), "slice the bread")
+    with pytest.raises(TypeError, match="the policy acts on a Plan .* got str"):
+        policy.act(camera_image(), "find the bread")
+    with pytest.raises(TypeError, match="got str"):
+        policy.act_features(np.zeros(policy.encoder.feature_dim, np.float32), "find the bread")
     with pytest.raises(ValueError, match="needs 5 actions but this model was trained with 3"):
         policy.act(camera_image(), PAPER_PLAN)
 
@@ -75,8 +76,9 @@ def test_a_broken_file_is_a_checkpoint_error(tmp_path: Path) -> None:
 SHIPPED = Path(__file__).resolve().parents[1] / "src" / "icl_policy_node" / "models" / "icl_paper_kitchen.pt"
 
 
+@pytest.mark.slow  # greedy episodes with the shipped model
 def test_the_shipped_model_follows_the_paper_instruction() -> None:
-    from icl_policy_node.evaluate import evaluate
+    from icl_policy_node.training.evaluate import evaluate
 
     policy = Policy.from_checkpoint(SHIPPED)
     assert (policy.n_actions, policy.config.image_size, policy.checkpoint.stage) == (5, 128, 3)
@@ -85,3 +87,14 @@ def test_the_shipped_model_follows_the_paper_instruction() -> None:
     assert len(q_values) == 4 and 0 <= action < 4
     report = evaluate(SHIPPED, episodes=5, seed=0, objects=("bread",))
     assert report.success_rate >= 0.6  # measured 0.92 over 100 held-out episodes
+
+
+def test_the_shipped_plan_renders_the_stage_texts_it_was_trained_on() -> None:
+    policy = Policy.from_checkpoint(SHIPPED)
+    stored = policy.checkpoint.plan["stages"]
+    assert policy.plan == PAPER_PLAN
+    for name in ("bowl", "bread", "vase"):
+        stages = policy.plan.retarget(name).stages
+        assert stages == tuple(text.replace("bread", name) for text in stored)
+        tokens = [policy.vocabulary.encode(text, policy.config.max_tokens) for text in stages]
+        assert all(policy.vocabulary.UNK_ID not in ids for ids in tokens)

@@ -11,12 +11,13 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from icl_instruction_node.ros_common import LATCHED_QOS
-from policy_fixtures import (  # noqa: F401  (tiny_checkpoint is a fixture)
-    last_status, paper_plan_json, ros_args, start_graph, states_of, tiny_checkpoint)
+from icl_common.ros.nodes import LATCHED_QOS
+from icl_sim_node.core.sim_state import SimState
+from policy_fixtures import TINY_SIM_SEED, last_status, paper_plan_json, ros_args, start_graph, states_of
 from ros_harness import NodeProcess, wait_for_subscribers
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(150)]
+SIM_ARGS = ros_args(seed=TINY_SIM_SEED)
 
 
 def malformed_images(count: int, seed: int = 0) -> list[Image]:
@@ -39,16 +40,16 @@ def malformed_images(count: int, seed: int = 0) -> list[Image]:
     return frames
 
 
-def actions_of(received: dict, episode: int | None = None) -> list[dict]:
+def actions_of(received: dict, episode: int | None = None) -> list[SimState]:
     """The sim's answers to actions (of one episode, if given)."""
     return [s for s in states_of(received["states"])
-            if s["event"] == "action" and (episode is None or s["episode"] == episode)]
+            if s.event == "action" and (episode is None or s.episode == episode)]
 
 
 def test_hundreds_of_malformed_frames_are_skipped_and_good_ones_still_acted_on(ros_domain, ros_client,
                                                                                tiny_checkpoint):
     bad = malformed_images(400)
-    with NodeProcess("sim_node", ros_domain), \
+    with NodeProcess("sim_node", ros_domain, SIM_ARGS), \
             NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=10_000)) as policy:
         received, plan_pub = start_graph(ros_client)
         camera = ros_client.node.create_publisher(Image, "/camera/image_raw", LATCHED_QOS)  # as the sim's
@@ -72,7 +73,7 @@ def test_hundreds_of_malformed_frames_are_skipped_and_good_ones_still_acted_on(r
 def test_missing_then_corrupt_checkpoint_is_waited_out_then_each_good_file_is_loaded(ros_domain, ros_client,
                                                                                      tiny_checkpoint, tmp_path):
     path = tmp_path / "model.pt"
-    with NodeProcess("sim_node", ros_domain), \
+    with NodeProcess("sim_node", ros_domain, SIM_ARGS), \
             NodeProcess("policy_node", ros_domain, ros_args(checkpoint=path, reload_period=0.2)) as policy:
         received, plan_pub = start_graph(ros_client)
         wait_for_subscribers(ros_client, plan_pub, count=2)
@@ -95,37 +96,39 @@ def test_missing_then_corrupt_checkpoint_is_waited_out_then_each_good_file_is_lo
 
 def test_sim_reset_mid_episode_starts_a_new_episode_without_doubled_actions(ros_domain, ros_client,
                                                                            tiny_checkpoint):
-    with NodeProcess("sim_node", ros_domain), \
+    with NodeProcess("sim_node", ros_domain, SIM_ARGS), \
             NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=25)):
         received, plan_pub = start_graph(ros_client)
         reset = ros_client.node.create_client(Trigger, "/sim/reset")
         wait_for_subscribers(ros_client, plan_pub, count=2)
         plan_pub.publish(String(data=paper_plan_json()))
         ros_client.spin_until(lambda: last_status(received).get("step", 0) >= 5, 60, "five decisions")
+        episodes = last_status(received)["episode"]
         assert ros_client.call(reset, Trigger.Request()).success
-        ros_client.spin_until(lambda: last_status(received).get("episode", 0) >= 2 and last_status(received)["done"],
+        ros_client.spin_until(lambda: last_status(received)["episode"] > episodes and last_status(received)["done"],
                               60, "the policy to finish the new episode")
-        ros_client.spin_until(lambda: len(actions_of(received, episode=2)) >= 25, 10, "the sim's last answers")
+        episode = [s for s in states_of(received["states"]) if s.event == "reset"][-1].episode  # the sim's id
+        ros_client.spin_until(lambda: len(actions_of(received, episode)) >= 25, 10, "the sim's last answers")
         ros_client.spin_for(1.0)
-        new_episode = actions_of(received, episode=2)
+        new_episode = actions_of(received, episode)
         assert last_status(received)["reason"] == "max_steps" and last_status(received)["step"] == 25
         # 25 decisions of the new episode, plus at most the one sent just before the reset
         assert 25 <= len(new_episode) <= 26, len(new_episode)
-        assert [a["episode_step"] for a in new_episode] == list(range(1, len(new_episode) + 1))
+        assert [a.episode_step for a in new_episode] == list(range(1, len(new_episode) + 1))
 
 
 def test_policy_resumes_on_the_first_frame_of_a_restarted_sim(ros_domain, ros_client, tiny_checkpoint):
     with NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=10_000)) as policy:
         received, plan_pub = start_graph(ros_client)
         plan_pub.publish(String(data=paper_plan_json()))  # latched: the sims get it when they come
-        with NodeProcess("sim_node", ros_domain) as first_sim:
+        with NodeProcess("sim_node", ros_domain, SIM_ARGS) as first_sim:
             ros_client.spin_until(lambda: len(actions_of(received)) >= 5, 60, "the policy to act on the first sim")
             first_sim.stop(signal.SIGKILL)
         before = len(received["states"])
-        with NodeProcess("sim_node", ros_domain):
-            def new_sim_actions() -> list[dict]:
-                return [s for s in states_of(received["states"][before:]) if s["event"] == "action"]
+        with NodeProcess("sim_node", ros_domain, SIM_ARGS):
+            def new_sim_actions() -> list[SimState]:
+                return [s for s in states_of(received["states"][before:]) if s.event == "action"]
             ros_client.spin_until(lambda: len(new_sim_actions()) >= 5, 60, "the policy to act on the new sim")
-            assert new_sim_actions()[0]["step"] < 10, "the new sim counts from 1: these are its first actions"
+            assert new_sim_actions()[0].step < 10, "the new sim counts from 1: these are its first actions"
         assert policy.alive()
         assert "sim restart" in policy.log()

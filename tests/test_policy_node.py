@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import array
-import json
 import math
 
 import numpy as np
@@ -10,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from icl_instruction_node.plan import Plan, Subtask
-from icl_policy_node.policy_episode import EpisodeTracker, SimProgress
-from icl_policy_node.ros_conversions import (
+from icl_instruction_node.core.plan import Find, Pick, Plan
+from icl_policy_node.core.policy_episode import EpisodeTracker
+from icl_policy_node.core.commands import (
     FORWARD_SPEED,
     TURN_RATE,
     FrameError,
@@ -20,14 +19,10 @@ from icl_policy_node.ros_conversions import (
     image_fields,
     image_from_fields,
 )
-from policy_fixtures import (  # noqa: F401  (tiny_checkpoint is a fixture)
-    last_status, paper_plan_json, ros_args, start_graph, states_of, tiny_checkpoint)
+from icl_sim_node.core.sim_state import SimState, TaskStatus
+from policy_fixtures import TINY_SIM_SEED, last_status, paper_plan_json, ros_args, start_graph, states_of
 
-PLAN = Plan(
-    "find the bread, take it",
-    (Subtask("find", "bread"), Subtask("pick", "bread")),
-    ("find the bread", "find the bread, take it"),
-)
+PLAN = Plan("find the bread, take it", (Find("bread"), Pick("bread")))
 
 
 def test_image_round_trip_keeps_pixels() -> None:
@@ -87,90 +82,105 @@ def test_commands_follow_the_design_mapping() -> None:
 def test_tracker_runs_the_last_stage_by_default_and_a_chosen_one_on_request() -> None:
     tracker = EpisodeTracker(max_steps=10)
     tracker.set_plan(PLAN)
-    assert tracker.stage_text == "find the bread, take it"
+    assert tracker.stage_plan == PLAN and tracker.stage_plan.model_text == "find the bread, take it"
     first = EpisodeTracker(max_steps=10, stage=0)
     first.set_plan(PLAN)
-    assert first.stage_text == "find the bread" and first.stage_index == 0
+    assert first.stage_plan == PLAN.stage(0) and first.stage_index == 0
+    assert first.stage_plan.model_text == "find the bread"
     with pytest.raises(ValueError, match="stage 2 out of range"):
         EpisodeTracker(max_steps=10, stage=2).set_plan(PLAN)
 
 
+def _doc(step: int, event: str = "action", episode: int = 1, plan: Plan | None = PLAN, completed: tuple[int, ...] = (),
+         success: bool = False, failed: bool = False) -> SimState:
+    """A sim document of the sim verifying ``plan`` (None: no task)."""
+    task = None if plan is None else TaskStatus(plan, -1, max(completed, default=-1) + 1, completed, success, failed)
+    return SimState(step, event, episode, task=task)
+
+
 def test_tracker_keeps_one_action_in_flight_and_stops_at_max_steps() -> None:
     tracker = EpisodeTracker(max_steps=3)
+    tracker.on_sim_state(_doc(1, "reset"))
     assert not tracker.ready_to_act()  # no plan yet
-    tracker.on_sim_progress(SimProgress(1, "reset", 1))
     tracker.set_plan(PLAN)
     documents = iter(range(2, 100))  # the sim's step counter
     for _ in range(3):
         assert tracker.ready_to_act()
         tracker.count_action()
         assert not tracker.ready_to_act()  # waits for the sim's answer
-        tracker.on_sim_progress(SimProgress(next(documents), "plan", 1))
-        assert tracker.in_flight == 1, "a re-published frame is no answer"
-        tracker.on_sim_progress(SimProgress(next(documents), "action", 1))
+        tracker.on_sim_state(_doc(next(documents), "plan"))
+        assert tracker.in_flight == 1, "a plan document is no answer"
+        answer = _doc(next(documents))
+        tracker.on_sim_state(answer)
+        assert tracker.on_sim_state(answer) == "duplicate" and tracker.in_flight == 0, "one answer counts once"
     assert tracker.done and tracker.reason == "max_steps" and not tracker.ready_to_act()
-    assert tracker.on_sim_progress(SimProgress(20, "reset", 2)) == "reset"
+    assert tracker.on_sim_state(_doc(20, "reset", 2)) == "reset"
     assert tracker.ready_to_act() and tracker.step == 0 and tracker.episodes == 2
+
+
+def test_tracker_acts_only_once_the_sim_verifies_its_stage() -> None:
+    tracker = EpisodeTracker(max_steps=10)
+    tracker.on_sim_state(_doc(1, "reset", plan=None))
+    tracker.set_plan(PLAN)
+    assert not tracker.ready_to_act(), "the view from before the sim took the plan is not the plan's"
+    tracker.on_sim_state(_doc(2, "plan", plan=Plan(PLAN.text, (Find("mug"), Pick("mug")))))
+    assert not tracker.ready_to_act(), "the same text with other subtasks is another plan"
+    tracker.on_sim_state(_doc(3, "reset", 2, plan=Plan("get the bread", PLAN.subtasks)))
+    assert tracker.ready_to_act(), "the same subtasks in other words are this plan"
 
 
 def test_tracker_waits_out_an_action_sent_before_a_reset() -> None:
     tracker = EpisodeTracker(max_steps=50)
-    tracker.on_sim_progress(SimProgress(1, "reset", 1))
+    tracker.on_sim_state(_doc(1, "reset"))
     tracker.set_plan(PLAN)
     tracker.count_action()
-    assert tracker.on_sim_progress(SimProgress(2, "reset", 2)) == "reset"
+    assert tracker.on_sim_state(_doc(2, "reset", 2)) == "reset"
     assert not tracker.ready_to_act(), "the old action is still to be answered, in the new episode"
-    tracker.on_sim_progress(SimProgress(3, "action", 2))
+    tracker.on_sim_state(_doc(3, "action", 2))
     assert tracker.ready_to_act() and tracker.step == 0
 
 
 def test_tracker_forgets_actions_in_flight_when_the_sim_restarts() -> None:
     tracker = EpisodeTracker(max_steps=50)
-    tracker.on_sim_progress(SimProgress(40, "action", 3))
+    tracker.on_sim_state(_doc(40, "action", 3))
     tracker.set_plan(PLAN)
     tracker.count_action()
-    assert tracker.on_sim_progress(SimProgress(1, "reset", 1)) == "restart"  # a new sim counts from 1
+    assert tracker.on_sim_state(_doc(1, "reset", 1)) == "restart"  # a new sim counts from 1
     assert tracker.ready_to_act() and tracker.in_flight == 0
 
 
-def test_tracker_success_only_from_events_of_its_own_plan() -> None:
-    text = PLAN.text
+def test_tracker_success_only_from_the_task_of_its_own_plan_by_structure() -> None:
     full = EpisodeTracker(max_steps=50)
     full.set_plan(PLAN)
-    full.on_sim_progress(SimProgress(4, "action", 1, text, completed=(0,)))
+    full.on_sim_state(_doc(4, completed=(0,)))
     assert not full.done  # subtask 0 of 2 only
-    full.on_sim_progress(SimProgress(5, "action", 1, "find the mug", completed=(1,), success=True))
+    full.on_sim_state(_doc(5, plan=Plan("find the mug, take it", (Find("mug"), Pick("mug"))), completed=(1,),
+                           success=True))
     assert not full.done, "events of another plan are not this episode's"
-    full.on_sim_progress(SimProgress(6, "action", 1, text, completed=(1,), success=True))
-    assert full.reason == "success"
+    full.on_sim_state(_doc(6, plan=Plan(PLAN.text, (Find("mug"), Pick("mug"))), completed=(1,), success=True))
+    assert not full.done, "the same text with other subtasks is another plan"
+    full.on_sim_state(_doc(7, plan=Plan("get the bread", PLAN.subtasks), completed=(1,), success=True))
+    assert full.reason == "success", "the same subtasks in other words are this plan"
     first = EpisodeTracker(max_steps=50, stage=0)
     first.set_plan(PLAN)
-    first.on_sim_progress(SimProgress(4, "action", 1, text, completed=(0,)))
-    assert first.reason == "success", "stage 0's last subtask done"
+    first.on_sim_state(_doc(4, completed=(0,)))
+    assert first.reason == "success", "stage 0's last subtask done in the whole plan the sim verifies"
+    stage = EpisodeTracker(max_steps=50, stage=0)
+    stage.set_plan(PLAN)
+    stage.on_sim_state(_doc(4, plan=PLAN.stage(0), completed=(0,), success=True))
+    assert stage.reason == "success", "the sim verifies the running stage itself"
     failing = EpisodeTracker(max_steps=50)
     failing.set_plan(PLAN)
-    failing.on_sim_progress(SimProgress(4, "action", 1, text, failed=True))
+    failing.on_sim_state(_doc(4, failed=True))
     assert failing.reason == "failed"
 
 
-def test_sim_progress_reads_state_json_and_names_bad_fields() -> None:
-    state = json.loads('{"step": 7, "event": "action", "episode": 2, '
-                       '"task": {"plan": "find the bread", "completed": [0], "success": true}}')
-    progress = SimProgress.from_state(state)
-    assert (progress.step, progress.episode, progress.completed, progress.success) == (7, 2, (0,), True)
-    assert SimProgress.from_state({"step": 1, "event": "reset", "episode": 1, "task": None}).plan_text is None
-    with pytest.raises(ValueError, match="step"):
-        SimProgress.from_state({"event": "reset", "episode": 1})
-    with pytest.raises(ValueError, match="JSON object"):
-        SimProgress.from_state([1, 2])
-
-
-
+@pytest.mark.slow  # tiny_checkpoint trains
 def test_checkpoint_watcher_reports_each_bad_version_once_and_keeps_the_last_good_policy(tmp_path, tiny_checkpoint):
     import os
     import shutil
 
-    from icl_policy_node.policy_loader import CheckpointWatcher, PollOutcome
+    from icl_policy_node.core.policy_loader import CheckpointWatcher, PollOutcome
 
     path = tmp_path / "model.pt"
     watcher = CheckpointWatcher(path)
@@ -188,24 +198,26 @@ def test_checkpoint_watcher_reports_each_bad_version_once_and_keeps_the_last_goo
 # --- the node, in its own process, against a real sim node ----------------------------------
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_policy_acts_once_per_frame_on_a_real_sim_and_stops_at_max_steps(ros_domain, ros_client, tiny_checkpoint):
     from std_msgs.msg import String
 
     from ros_harness import NodeProcess, wait_for_subscribers
 
-    with NodeProcess("sim_node", ros_domain), \
+    with NodeProcess("sim_node", ros_domain, ros_args(seed=TINY_SIM_SEED)), \
             NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=12)) as policy:
         received, plan_pub = start_graph(ros_client)
         ros_client.spin_until(lambda: last_status(received).get("checkpoint_loads") == 1, 60, "the checkpoint to load")
         wait_for_subscribers(ros_client, plan_pub, count=2)  # the sim and the policy
         plan_pub.publish(String(data=paper_plan_json()))
         ros_client.spin_until(lambda: last_status(received).get("done"), 60, "the policy to stop")
-        ros_client.spin_until(lambda: len([s for s in states_of(received["states"]) if s["event"] == "action"]) >= 12,
+        ros_client.spin_until(lambda: len([s for s in states_of(received["states"]) if s.event == "action"]) >= 12,
                               10, "the sim's answer to the last action")
         ros_client.spin_for(1.0)  # nothing more may come: the policy stopped
         status = last_status(received)
-        actions = [s for s in states_of(received["states"]) if s["event"] == "action"]
+        actions = [s for s in states_of(received["states"]) if s.event == "action"]
         assert status["reason"] == "max_steps" and status["step"] == 12, status
         assert status["stage"] == 3 and status["stage_text"].startswith("find the bread, take it")
         assert len(actions) == 12, "exactly one primitive per decision: none lost, none doubled"
@@ -215,6 +227,8 @@ def test_policy_acts_once_per_frame_on_a_real_sim_and_stops_at_max_steps(ros_dom
         assert policy.alive()
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_chosen_stage_runs_and_shutdown_leaves_a_zero_twist(ros_domain, ros_client, tiny_checkpoint):
     import signal

@@ -13,7 +13,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from icl_bringup.mcap_io import DEFINITION_SEPARATOR, RecordingWriter, WriterOptions, iter_records, message_definition
+from icl_bringup.ros.mcap_io import DEFINITION_SEPARATOR, RecordingWriter, WriterOptions, iter_records, message_definition
 
 pytestmark = pytest.mark.ros
 
@@ -46,6 +46,43 @@ def test_recorder_refuses_an_existing_output_file(tmp_path: Path) -> None:
     assert existing.read_bytes() == b"keep me"
 
 
+def test_the_writer_creates_its_file_exclusively_and_never_follows_a_symlink(tmp_path: Path) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"keep me")
+    planted = tmp_path / "run.mcap"
+    planted.symlink_to(victim)
+    with pytest.raises(FileExistsError):
+        RecordingWriter(planted)
+    assert victim.read_bytes() == b"keep me"
+    dangling = tmp_path / "dangling.mcap"
+    dangling.symlink_to(tmp_path / "created_through_the_link")
+    with pytest.raises(FileExistsError):
+        RecordingWriter(dangling)
+    assert not (tmp_path / "created_through_the_link").exists()
+
+
+def test_recorder_refuses_a_symlink_planted_between_its_check_and_the_open(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_bringup.ros import recorder
+
+    output, victim = tmp_path / "run.mcap", tmp_path / "victim"
+    checked = recorder.parse_args
+
+    def check_then_plant(argv: list[str]) -> object:
+        args = checked(argv)
+        output.symlink_to(victim)
+        return args
+
+    monkeypatch.setattr(recorder, "parse_args", check_then_plant)
+    assert recorder.main(["-o", str(output)]) == 2
+    assert f"output file {output} appeared after it was checked" in capsys.readouterr().err
+    assert not victim.exists()
+    monkeypatch.undo()
+    with pytest.raises(SystemExit) as exited:  # a dangling symlink there already is refused by the check
+        recorder.main(["-o", str(output)])
+    assert exited.value.code == 2 and f"output file {output} exists" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("options", "named"), [
     (["-o", "{tmp}/no/such/folder/run.mcap"], "output folder {tmp}/no/such/folder does not exist"),
     (["-o", "{tmp}/run.mcap", "--chunk-size", "0"], "--chunk-size must be positive, got 0"),
@@ -58,7 +95,7 @@ def test_recorder_refuses_an_existing_output_file(tmp_path: Path) -> None:
 ])
 def test_bad_recorder_options_exit_2_naming_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                        options: list[str], named: str) -> None:
-    from icl_bringup import recorder
+    from icl_bringup.ros import recorder
 
     with pytest.raises(SystemExit) as exited:
         recorder.main([option.format(tmp=tmp_path) for option in options])
@@ -68,7 +105,7 @@ def test_bad_recorder_options_exit_2_naming_the_value(tmp_path: Path, capsys: py
 
 
 def test_bad_ros_arguments_exit_2_and_leave_no_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from icl_bringup import recorder
+    from icl_bringup.ros import recorder
 
     output = tmp_path / "run.mcap"
     with pytest.raises(SystemExit) as exited:
@@ -82,7 +119,7 @@ def _record_a_session(ros_domain: int, ros_client, output: Path, recorder_args: 
     from geometry_msgs.msg import Twist
     from std_msgs.msg import String
 
-    from icl_instruction_node.ros_common import COMMAND_QOS
+    from icl_common.ros.nodes import COMMAND_QOS
     from ros_harness import NodeProcess, collect, icl_command, sync_with_sim, wait_for_subscribers
 
     with NodeProcess("sim_node", ros_domain, ["--ros-args", "-p", "image_size:=32"]), \

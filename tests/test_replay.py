@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from icl_policy_node.replay import NStepAccumulator, ReplayBuffer
+from icl_policy_node.training.replay_buffer import NStepAccumulator, ReplayBuffer
 
 
 def add_numbered(buffer: ReplayBuffer, start: int, count: int) -> None:

@@ -9,11 +9,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from icl_sim_node.sim_bridge import (
-    FORWARD, LEFT, RIGHT, SimNodeConfig, TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion,
-)
-from icl_sim_node.sim_session import SimSession
-from icl_sim_node.world import KitchenWorld, WorldConfig
+from icl_instruction_node.core.plan import Plan
+from icl_sim_node.core.rewards import RewardConfig
+from icl_sim_node.core.sim_config import SimNodeConfig
+from icl_sim_node.core.sim_session import SimSession
+from icl_sim_node.core.sim_state import SimState
+from icl_sim_node.core.twist_motion import TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
+from icl_sim_node.core.world import Action, KitchenWorld, WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM_YAML = ROOT / "src" / "icl_bringup" / "config" / "sim.yaml"
@@ -38,7 +40,7 @@ def test_huge_finite_twist_is_clamped_to_the_limits_and_keeps_its_sign() -> None
 
 
 @pytest.mark.parametrize(("linear_x", "angular_z", "expected"), [
-    (0.25, 0.0, FORWARD), (0.25, 1.0, FORWARD), (0.0, 1.0, LEFT), (0.0, -1.0, RIGHT),
+    (0.25, 0.0, Action.FORWARD), (0.25, 1.0, Action.FORWARD), (0.0, 1.0, Action.LEFT), (0.0, -1.0, Action.RIGHT),
     (0.0, 0.0, None), (-0.25, 0.0, None),
 ])
 def test_discrete_mapping_of_design_md(linear_x: float, angular_z: float, expected: int | None) -> None:
@@ -49,10 +51,10 @@ def test_integrator_emits_one_primitive_per_cell_and_quarter_turn() -> None:
     integrator = TwistIntegrator(cell_size=0.25, command_timeout_s=10.0)
     integrator.command(0.25, 0.0, now_s=0.0)
     emitted = [a for t in range(1, 41) for a in integrator.advance(0.05, now_s=t * 0.05)]  # 2 s at 0.25 m/s
-    assert emitted == [FORWARD, FORWARD]
+    assert emitted == [Action.FORWARD, Action.FORWARD]
     integrator.command(0.0, -math.pi / 2, now_s=2.0)
     emitted = [a for t in range(1, 21) for a in integrator.advance(0.05, now_s=2.0 + t * 0.05)]  # 1 s at -90°/s
-    assert emitted == [RIGHT]
+    assert emitted == [Action.RIGHT]
 
 
 def test_integrator_stops_on_a_stale_or_zero_command() -> None:
@@ -78,13 +80,14 @@ def test_bad_config_values_are_named() -> None:
     with pytest.raises(ValueError, match="control_rate_hz"):
         SimNodeConfig(control_rate_hz=0.0)
     with pytest.raises(ValueError, match="'cubic'"):
-        SimNodeConfig(reward_scaling="cubic")
+        SimNodeConfig(reward=RewardConfig(scaling="cubic"))
 
 
 def test_sim_yaml_sets_exactly_the_config_fields() -> None:
     parameters = yaml.safe_load(SIM_YAML.read_text())["icl_sim"]["ros__parameters"]
     assert set(parameters) == {field.name for field in dataclasses.fields(SimNodeConfig)}
     values = {name: tuple(value) if isinstance(value, list) else value for name, value in parameters.items()}
+    values["reward"] = RewardConfig(**parameters["reward"])
     assert SimNodeConfig(**values) == SimNodeConfig()
 
 
@@ -102,49 +105,51 @@ def _find_plan(name: str) -> str:
 
 
 def test_step_counter_grows_with_every_document_and_across_resets(session: SimSession) -> None:
-    steps = [session.reset(seed=1)["step"], session.act(LEFT)[1]["step"], session.reset()["step"],
-             session.set_plan("not json")["step"], session.act(RIGHT)[1]["step"]]
+    steps = [session.reset(seed=1).step, session.act(Action.LEFT)[1].step, session.reset().step,
+             session.set_plan("not json").step, session.act(Action.RIGHT)[1].step]
     assert steps == sorted(steps) and len(set(steps)) == len(steps)
-    assert session.episode == 2
+    assert session.episode_id == 2
 
 
 def test_a_find_plan_completes_when_its_object_comes_into_view(session: SimSession) -> None:
-    for seed in range(50):  # a start pose from which one left turn brings something into view
-        session.reset(seed=seed)
-        after, _ = session.world.transition(session.world.state, LEFT)
+    for seed in range(50):  # a pose from which one left turn brings something into view, after a first
+        session.reset(seed=seed)  # move: the plan then comes mid-episode and is verified from there
+        session.act(Action.RIGHT)
+        after, _ = session.world.transition(session.world.state, Action.LEFT)
         newly_seen = set(session.world.visible_objects(after)) - set(session.world.visible_objects())
         if newly_seen:
             break
     else:
         pytest.fail("no start pose among 50 seeds sees a new object after one left turn")
     target = sorted(newly_seen)[0]
-    assert session.set_plan(_find_plan(target))["event"] == "plan"
-    _, document = session.act(LEFT)
-    task = document["task"]
-    assert task["completed"] == [0] and task["success"] and task["done"]
-    assert task["reward"] == pytest.approx(-0.05 + 5.0)
-    _, after_done = session.act(LEFT)
-    assert after_done["task"]["reward"] == 0.0 and after_done["task"]["completed"] == []
+    assert session.set_plan(_find_plan(target)).event == "plan"
+    _, document = session.act(Action.LEFT)
+    task = document.task
+    assert task.plan == Plan.from_json(_find_plan(target)) and task.completed == (0,) and task.success and task.done
+    assert document.reward == pytest.approx(-0.05 + 5.0)
+    _, after_done = session.act(Action.LEFT)
+    assert after_done.reward == 0.0 and after_done.task.completed == () and after_done.task.done
 
 
 def test_plans_that_cannot_run_here_are_error_documents_not_crashes() -> None:
     with KitchenWorld(WorldConfig(layout="tiny", image_size=32)) as world:
         session = SimSession(world)
         missing = session.set_plan(_find_plan("kettle"))
-        assert missing["event"] == "plan_error" and "kettle" in missing["error"] and missing["task"] is None
+        assert missing.event == "plan_error" and "kettle" in missing.error and missing.task is None
         garbage = session.set_plan("{not json")
-        assert garbage["event"] == "plan_error" and "JSON" in garbage["error"]
+        assert garbage.event == "plan_error" and "JSON" in garbage.error
         bad_stage = session.set_plan(_find_plan("bowl"))
-        assert bad_stage["event"] == "plan"
-        assert "stage 3 out of range" in session.reset(stage=3)["error"]
-        assert session.reset(stage=0)["task"]["plan"] == "find the bowl", "the plan is kept for a later reset"
+        assert bad_stage.event == "reset" and bad_stage.task is not None, "a plan before any move restarts the episode"
+        assert "stage 3 out of range" in session.reset(stage=3).error
+        kept = session.reset(stage=0).task
+        assert kept is not None and kept.plan == Plan.from_json(_find_plan("bowl")), "the plan is kept for a later reset"
 
 
 def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:
     session.reset(seed=0)
     success, message, document = session.gripper(pick=False)
     assert (success, message) == (False, "hand empty")
-    assert document["outcome"]["event"] == "failed"
+    assert document.outcome["event"] == "failed"
 
 
 # --- the node on ROS -----------------------------------------------------------------------
@@ -155,13 +160,16 @@ def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:
     ("control_rate_hz:=fast", "control_rate_hz"),
     ("camera_topic:=/not a topic", "not a topic"),
     ("image_size:=1.5", "'image_size' to '1.5' of type 'DOUBLE', expecting type 'INTEGER'"),
-    ("stage_rewards:=[5,10,15,20]", "'stage_rewards' to '[5, 10, 15, 20]' of type 'INTEGER_ARRAY', expecting type 'DOUBLE_ARRAY'"),
+    ("reward.stage_rewards:=[5,10,15,20]", "'reward.stage_rewards' to '[5, 10, 15, 20]' of type 'INTEGER_ARRAY', expecting type 'DOUBLE_ARRAY'"),
+    ("reward.scaling:=cubic", "unknown reward scaling 'cubic'"),
+    ("start_set:=test", "unknown start set 'test'"),
     ("image_size:=8", "image_size 8 is not allowed; allowed: an int in 16..1024"),
 ])
 def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int, parameter: str, named: str) -> None:
     import subprocess
 
-    from ros_harness import VENV_BIN, ros_environment
+    from icl_common.core.processes import ros_environment
+    from ros_harness import VENV_BIN
 
     result = subprocess.run([str(VENV_BIN / "sim_node"), "--ros-args", "-p", parameter], env=ros_environment(ros_domain),
                             capture_output=True, text=True, timeout=60)
@@ -178,7 +186,8 @@ def test_a_params_file_that_cannot_be_read_stops_the_node_with_a_message(ros_dom
                                                                          content: str | None, named: str) -> None:
     import subprocess
 
-    from ros_harness import VENV_BIN, ros_environment
+    from icl_common.core.processes import ros_environment
+    from ros_harness import VENV_BIN
 
     params_file = tmp_path / "sim.yaml"
     if content is not None:
@@ -198,7 +207,7 @@ def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, 
     from std_msgs.msg import String
     from std_srvs.srv import SetBool, Trigger
 
-    from icl_sim_node.tasks import PAPER_PLAN
+    from icl_instruction_node.core.parser import PAPER_PLAN
     from ros_harness import NodeProcess, connect_sim
 
     params = yaml.safe_load(SIM_YAML.read_text())
@@ -215,31 +224,34 @@ def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, 
         assert (frame.height, frame.width, frame.encoding, frame.step, len(frame.data)) == (48, 48, "rgb8", 144, 48 * 48 * 3)
         assert frame.header.frame_id == "camera"
         assert (odoms[0].header.frame_id, odoms[0].child_frame_id) == ("odom", "base_link")
-        first = json.loads(states[0].data)
-        assert first["event"] == "reset" and first["ground_truth"]["layout"] == "tiny"
+        first = SimState.from_json(states[0].data)
+        assert first.event == "reset" and first.ground_truth["layout"] == "tiny"
+        assert first.stamp == (frame.header.stamp.sec, frame.header.stamp.nanosec), "the document names its frame"
         assert len(images) == 1, "a plan document comes without a new frame"
 
         turn_left = Twist()
         turn_left.angular.z = 1.0
         cmd_vel.publish(turn_left)
-        ros_client.spin_until(lambda: latest()["event"] == "action" and len(odoms) == 2, 10, "the state after a left turn")
+        ros_client.spin_until(lambda: latest().event == "action" and len(odoms) == 2, 10, "the state after a left turn")
         turned = latest()
-        assert turned["outcome"]["event"] == "turned" and turned["step"] > first["step"]
-        assert turned["ground_truth"]["pose"]["heading"] == (first["ground_truth"]["pose"]["heading"] + 1) % 4
-        yaw = turned["ground_truth"]["pose"]["heading"] * math.pi / 2
+        assert turned.outcome["event"] == "turned" and turned.step > first.step and turned.stamp > first.stamp
+        assert turned.ground_truth["pose"]["heading"] == (first.ground_truth["pose"]["heading"] + 1) % 4
+        yaw = turned.ground_truth["pose"]["heading"] * math.pi / 2
         assert odoms[1].pose.pose.orientation.z == pytest.approx(math.sin(yaw / 2))
 
         cmd_vel.publish(Twist())  # a zero Twist does nothing ...
         place = ros_client.call(gripper, SetBool.Request(data=False))
         assert (place.success, place.message) == (False, "hand empty")
-        ros_client.spin_until(lambda: latest()["step"] == turned["step"] + 1, 10, "the state after the gripper call")
-        assert latest()["outcome"]["action"] == 4  # ... so the next state is the gripper's
+        ros_client.spin_until(lambda: latest().step == turned.step + 1, 10, "the state after the gripper call")
+        assert latest().outcome["action"] == 4  # ... so the next state is the gripper's
 
         plans.publish(String(data=_find_plan("kettle")))
-        ros_client.spin_until(lambda: latest()["event"] == "plan_error", 10, "the plan error")
-        assert "kettle" in latest()["error"]
+        ros_client.spin_until(lambda: latest().event == "plan_error", 10, "the plan error")
+        assert "kettle" in latest().error
         plans.publish(String(data=PAPER_PLAN.to_json()))
-        ros_client.spin_until(lambda: latest()["event"] == "plan", 10, "the paper plan")
+        ros_client.spin_until(lambda: latest().event == "plan", 10, "the paper plan")
+        shown = images[-1].header.stamp
+        assert latest().stamp == (shown.sec, shown.nanosec), "a plan document names the frame already shown"
         new_values = [Parameter("seed", Parameter.Type.INTEGER, 11).to_parameter_msg(),
                       Parameter("task_stage", Parameter.Type.INTEGER, 1).to_parameter_msg()]
         results = ros_client.call(set_parameters, SetParameters.Request(parameters=new_values)).results
@@ -249,55 +261,59 @@ def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, 
         answer = ros_client.call(reset, Trigger.Request())
         assert answer.success and "episode 2" in answer.message
         ros_client.spin_until(lambda: len(images) > frames_before, 10, "a frame after the reset")
-        ros_client.spin_until(lambda: latest()["event"] == "reset", 10, "the reset state")
-        assert (latest()["task"]["stage"], latest()["task"]["n_subtasks"]) == (1, 2)
-        with KitchenWorld(WorldConfig(layout="tiny", image_size=48)) as expected:
-            assert latest()["ground_truth"]["pose"] == expected.reset(seed=11).pose.to_dict()
+        ros_client.spin_until(lambda: latest().event == "reset", 10, "the reset state")
+        assert (latest().task.stage, latest().task.plan) == (1, PAPER_PLAN.stage(1))
+        with KitchenWorld(WorldConfig(layout="tiny", image_size=48)) as world:  # the start rule, seeded 11
+            expected = SimSession(world, start_set=SimNodeConfig().start_set)
+            expected.set_plan(PAPER_PLAN.to_json())
+            assert latest().ground_truth["pose"] == expected.reset(seed=11, stage=1).ground_truth["pose"]
         assert sim.alive()
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_oracle_actions_over_ros_complete_the_paper_task(ros_domain: int, ros_client) -> None:
     from geometry_msgs.msg import Twist
     from std_msgs.msg import String
     from std_srvs.srv import SetBool
 
-    from icl_sim_node.oracle import shortest_actions
-    from icl_sim_node.tasks import PAPER_PLAN
+    from icl_sim_node.core.oracle import shortest_actions
+    from icl_instruction_node.core.parser import PAPER_PLAN
     from ros_harness import NodeProcess, connect_sim
 
-    args = ["--ros-args", "-p", "image_size:=32", "-p", "seed:=7", "-p", "reward_scaling:=div10"]
+    args = ["--ros-args", "-p", "image_size:=32", "-p", "seed:=7", "-p", "reward.scaling:=div10"]
     with NodeProcess("sim_node", ros_domain, args):
         endpoints = connect_sim(ros_client)
         states, latest, cmd_vel, gripper = endpoints.states, endpoints.latest, endpoints.cmd_vel, endpoints.gripper
         endpoints.plans.publish(String(data=PAPER_PLAN.to_json()))
 
-        ros_client.spin_until(lambda: states and latest()["event"] == "plan", 20, "the sim to take the plan")
+        ros_client.spin_until(lambda: states and latest().task is not None, 20, "the sim to take the plan")
         with KitchenWorld(WorldConfig(image_size=32)) as planner:
-            planner.set_state(planner.state_from_key(tuple(latest()["state_key"])))
+            planner.set_state(planner.state_from_key(latest().state_key))
             actions = shortest_actions(planner, PAPER_PLAN)
         assert actions, "the oracle finds a path from the start pose"
         for action in actions:
-            step = latest()["step"]
+            step = latest().step
             if action in (3, 4):
                 assert ros_client.call(gripper, SetBool.Request(data=action == 3)).success
             else:
                 twist = Twist()
                 twist.linear.x, twist.angular.z = {0: (0.25, 0.0), 1: (0.0, 1.0), 2: (0.0, -1.0)}[action]
                 cmd_vel.publish(twist)
-            ros_client.spin_until(lambda: latest()["step"] > step, 10, f"the state after action {action}")
-        task = latest()["task"]
-        assert task["success"] and task["done"] and task["completed"] == [3]
-        assert task["reward"] == pytest.approx((-0.05 + 20.0) / 10)  # div10 scaling from the parameter
-        assert latest()["ground_truth"]["placed"] == [{"object": "bread", "receptacle": "fridge", "relation": "in"}]
+            ros_client.spin_until(lambda: latest().step > step, 10, f"the state after action {action}")
+        task = latest().task
+        assert task.plan == PAPER_PLAN and task.success and task.done and task.completed == (3,)
+        assert latest().reward == pytest.approx((-0.05 + 20.0) / 10)  # div10 scaling from the parameter
+        assert latest().ground_truth["placed"] == [{"object": "bread", "receptacle": "fridge", "relation": "in"}]
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_continuous_mode_turns_after_integrating_a_quarter_turn(ros_domain: int, ros_client) -> None:
     from geometry_msgs.msg import Twist
     from std_msgs.msg import String
 
-    from icl_instruction_node.ros_common import COMMAND_QOS
+    from icl_common.ros.nodes import COMMAND_QOS
     from ros_harness import NodeProcess, collect, wait_for_subscribers
 
     args = ["--ros-args", "-p", "motion_mode:=continuous", "-p", "image_size:=32", "-p", "control_rate_hz:=50.0"]
@@ -310,4 +326,4 @@ def test_continuous_mode_turns_after_integrating_a_quarter_turn(ros_domain: int,
         spin.angular.z = math.pi  # 90° in 0.5 s
         ros_client.node.create_timer(0.05, lambda: cmd_vel.publish(spin))  # a teleop stream at 20 Hz
         ros_client.spin_until(lambda: len(states) >= 3, 10, "two turns")
-        assert {json.loads(m.data)["outcome"]["action"] for m in states[1:]} == {LEFT}
+        assert {SimState.from_json(m.data).outcome["action"] for m in states[1:]} == {Action.LEFT}

@@ -1,16 +1,14 @@
-"""Task verifier and reward: subtask completion, failure, scalings, shaping, plan helpers."""
+"""Task verifier and reward on the kitchen world: subtask checks, failure, scalings, shaping, plan helpers."""
 from __future__ import annotations
 
 from typing import Iterator
 
 import pytest
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.plan import InstructionError, Plan, Subtask
-from icl_sim_node.tasks import (
-    PAPER_PLAN, RewardConfig, TaskVerifier, action_count, check_plan, retarget_plan, subtask_done,
-)
-from icl_sim_node.world import Action, KitchenWorld, Pose, WorldConfig, WorldState
+from icl_instruction_node.core.parser import PAPER_PLAN, parse_instruction
+from icl_instruction_node.core.plan import Find, Goto, InstructionError, Pick, Place, Plan
+from icl_sim_node.core.tasks import RewardConfig, TaskVerifier, check_plan
+from icl_sim_node.core.world import Action, KitchenWorld, Pose, WorldConfig, WorldState
 
 BELOW_BREAD, ABOVE_APPLE, FACING_FRIDGE = Pose(8, 9, 1), Pose(8, 12, 3), Pose(15, 13, 1)
 FRIDGE_FAR = Pose(13, 9, 1)  # fridge in view, but more than 1 m away
@@ -30,8 +28,8 @@ def verifier_at(world: KitchenWorld, plan: Plan, pose: Pose, reward: RewardConfi
 
 
 def test_action_count_grows_with_the_stage() -> None:
-    assert [action_count(PAPER_PLAN.stage(k)) for k in range(4)] == [3, 4, 4, 5]
-    assert action_count(parse_instruction("go to the fridge")) == 3
+    assert [PAPER_PLAN.stage(k).n_actions for k in range(4)] == [3, 4, 4, 5]
+    assert parse_instruction("go to the fridge").n_actions == 3
 
 
 def test_paper_plan_is_the_parsers_plan_of_table_ii() -> None:
@@ -39,15 +37,14 @@ def test_paper_plan_is_the_parsers_plan_of_table_ii() -> None:
     assert PAPER_PLAN.stages[1] == "find the bread, take it"
 
 
-def test_retarget_plan_replaces_the_first_named_object_everywhere() -> None:
-    vase = retarget_plan(PAPER_PLAN, "vase")
-    assert vase.text == "find the vase, take it, go to the fridge, and place the vase inside"
+def test_retarget_replaces_the_first_named_object_everywhere() -> None:
+    vase = PAPER_PLAN.retarget("vase")
+    assert vase.text == vase.model_text == "find the vase, take it, go to the fridge, and place the vase inside"
     assert vase.stages[0] == "find the vase"
-    assert [s.object for s in vase.subtasks] == ["vase", "vase", "fridge", "vase"]
-    assert vase.subtasks[3].receptacle == "fridge"
-    assert retarget_plan(PAPER_PLAN, "bread") is PAPER_PLAN
+    assert vase.subtasks == (Find("vase"), Pick("vase"), Goto("fridge"), Place("vase", "fridge", "in"))
+    assert PAPER_PLAN.retarget("bread") is PAPER_PLAN
     with pytest.raises(InstructionError, match="unsupported object 'table' for 'pick'"):
-        retarget_plan(PAPER_PLAN, "table")
+        PAPER_PLAN.retarget("table")
 
 
 def test_find_completes_when_the_object_comes_into_view(world: KitchenWorld) -> None:
@@ -60,12 +57,24 @@ def test_find_completes_when_the_object_comes_into_view(world: KitchenWorld) -> 
 
 
 def test_goto_needs_the_target_within_reach_not_only_in_view(world: KitchenWorld) -> None:
-    goto = Subtask("goto", "fridge")
+    goto = Goto("fridge")
     far, near = WorldState(FRIDGE_FAR), WorldState(FACING_FRIDGE)
     assert "fridge" in world.visible(far) and world.distance("fridge", far) > 1.0
-    assert not subtask_done(world, far, goto)
-    assert subtask_done(world, near, goto)
-    assert subtask_done(world, far, Subtask("find", "fridge"))
+    assert not goto.verify(world, far)
+    assert goto.verify(world, near)
+    assert Find("fridge").verify(world, far)
+
+
+def test_subtask_checks_on_the_world(world: KitchenWorld) -> None:
+    below_bread, holding = WorldState(BELOW_BREAD), WorldState(FACING_FRIDGE, "bread")
+    assert "bread" in world.visible(below_bread) and "bread" not in world.visible(WorldState(FACING_FRIDGE))
+    assert Find("bread").verify(world, below_bread) and Find("bread").verify(world, holding)
+    assert not Pick("bread").verify(world, below_bread) and Pick("bread").verify(world, holding)
+    assert Goto("bread").verify(world, holding)
+    world.set_state(holding)
+    placed = world.step(Action.PLACE)
+    assert placed.event == "placed" and Place("bread", "fridge", "in").verify(world, world.state)
+    assert not Place("bread", "table", "on").verify(world, world.state)
 
 
 def test_paper_plan_rewards_only_the_last_subtask_when_neutral(world: KitchenWorld) -> None:
@@ -123,7 +132,7 @@ def test_plan_errors_name_the_bad_part(world: KitchenWorld) -> None:
     with KitchenWorld(WorldConfig(layout="tiny", image_size=32)) as tiny:
         with pytest.raises(ValueError, match="unknown object 'kettle' in layout 'tiny'"):
             check_plan(tiny, parse_instruction("find the kettle"))
-    too_long = Plan("x", PAPER_PLAN.subtasks + (Subtask("find", "vase"),), PAPER_PLAN.stages + ("x",))
+    too_long = Plan("x", PAPER_PLAN.subtasks + (Find("vase"),))
     with pytest.raises(InstructionError, match="5 subtasks but the reward config has 4 stage rewards"):
         TaskVerifier(too_long)
 

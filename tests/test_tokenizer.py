@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from icl_instruction_node.parser import parse_instruction
+from icl_instruction_node.core.parser import parse_instruction
 from test_parser_paraphrases import PARAPHRASES
-from icl_instruction_node.synonyms import content_words
-from icl_instruction_node.tokenizer import (
+from icl_instruction_node.core.synonyms import content_words
+from icl_instruction_node.core.tokenizer import (
     GLOVE_DIM,
     STOP_WORDS,
     GloveTable,

@@ -8,41 +8,22 @@ from pathlib import Path
 import pytest
 import torch
 
-from icl_instruction_node.catalogue import PICKABLE
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.plan import InstructionError
-from icl_policy_node import train_cli
-from icl_policy_node.checkpoint import load_checkpoint
-from icl_policy_node.config import ConfigError, TrainConfig
-from icl_policy_node.curriculum import Stage, SuccessWindow, build_stages, epsilon_at, resolve_objects, stage_done
-from icl_policy_node.dqn import DQNLearner
-from icl_policy_node.encoders import SimCNN
-from icl_policy_node.metrics import read_metrics
-from icl_policy_node.session import start_run
-from icl_policy_node.trainer import TrainingError
-
-TWO_STAGES = "find the bread, take it"
-
-
-@pytest.fixture(scope="module")
-def encoder_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Untrained (seeded) sim-encoder weights: enough for tests of the trainer's mechanics."""
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("encoder") / "encoder_sim.pt"
-    torch.save(SimCNN().state_dict(), path)
-    return path
+from icl_instruction_node.core.catalogue import PICKABLE
+from icl_instruction_node.core.parser import parse_instruction
+from icl_instruction_node.core.plan import InstructionError
+from icl_policy_node.training import train_cli
+from icl_policy_node.core.checkpoint import load_checkpoint
+from icl_policy_node.core.train_config import ConfigError, TrainConfig
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
+                                                  resolve_objects, stage_done)
+from icl_policy_node.training.dqn import DQNLearner
+from icl_policy_node.training.metrics import read_metrics
+from icl_policy_node.training.training_run import start_run
+from icl_policy_node.training.trainer import TrainingError
+from policy_fixtures import tiny_config
 
 
-def tiny_config(runs_dir: Path, encoder_file: Path, **changes: object) -> TrainConfig:
-    """A quick config on the tiny layout (64 px, 4 envs, short stages)."""
-    base = TrainConfig(instruction=TWO_STAGES, objects=("bread", "vase"), layout="tiny", image_size=64,
-                       encoder_weights=str(encoder_file), runs_dir=str(runs_dir), exp_name="test", seed=3,
-                       n_envs=4, maxtime=25, stage_episodes=40, min_stage_episodes=10, learning_starts=64,
-                       batch_size=32, replay_capacity=5_000, checkpoint_every=15, epsilon_decay_fraction=0.5,
-                       success_window=20, greedy_check_every=10)
-    return base.replace(**changes)
-
-
+@pytest.mark.slow
 def test_a_run_writes_config_metrics_curves_and_checkpoints(tmp_path: Path, encoder_file: Path) -> None:
     reports: list[dict] = []
     config = tiny_config(tmp_path, encoder_file)
@@ -73,6 +54,7 @@ def test_a_run_writes_config_metrics_curves_and_checkpoints(tmp_path: Path, enco
     assert first_of_stage2["epsilon"] == pytest.approx(config.epsilon_restart)
 
 
+@pytest.mark.slow
 def test_tensorboard_has_the_issue_tags(tmp_path: Path, encoder_file: Path) -> None:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -159,6 +141,7 @@ def test_bad_command_lines_are_clear_errors(argv: list[str], message: str | None
     assert not list(tmp_path.iterdir())  # nothing was started
 
 
+@pytest.mark.slow
 def test_nan_loss_stops_the_stage_and_keeps_the_last_good_checkpoint(
         tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     honest = DQNLearner.td_loss
@@ -170,7 +153,7 @@ def test_nan_loss_stops_the_stage_and_keeps_the_last_good_checkpoint(
         return loss * float("nan") if calls["n"] > 60 else loss
 
     monkeypatch.setattr(DQNLearner, "td_loss", eventually_nan)
-    config = tiny_config(tmp_path, encoder_file, updates_per_step=1.0, checkpoint_every=5, stage_episodes=200)
+    config = tiny_config(tmp_path, encoder_file, updates_per_step=1.0, checkpoint_every=2, stage_episodes=200)
     expected = r"stage1 stopped: TD loss is nan at update 60; last good checkpoint: .*latest.pt"
     with pytest.raises(TrainingError, match=expected):
         start_run(config, show_progress=False)
@@ -189,9 +172,10 @@ def test_config_rejects_bad_values() -> None:
         TrainConfig.from_dict({"colour": "red"})
 
 
+@pytest.mark.slow
 def test_a_stage_that_runs_out_of_budget_keeps_its_best_greedy_weights(
         tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from icl_policy_node.trainer import CurriculumTrainer
+    from icl_policy_node.training.trainer import CurriculumTrainer
 
     rates = iter([0.8, 0.3])  # the first check is the best; the threshold (0.95) is never reached
     snapshots: list[dict[str, torch.Tensor]] = []
@@ -209,3 +193,84 @@ def test_a_stage_that_runs_out_of_budget_keeps_its_best_greedy_weights(
     for key, value in snapshots[0].items():
         assert torch.equal(kept[key], value), key
     assert not all(torch.equal(kept[k], v) for k, v in snapshots[1].items())
+
+
+@pytest.mark.slow
+def test_the_budget_counts_check_episodes_and_the_run_says_which_were_which(tmp_path: Path,
+                                                                           encoder_file: Path) -> None:
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=50,
+                         min_stage_episodes=10, epsilon_decay_fraction=0.2, greedy_check_every=10,
+                         success_threshold=1.0)  # never passes: the stage plays its whole budget
+    (stage,) = start_run(config, show_progress=False).stages
+    (run_dir,) = tmp_path.iterdir()
+    checks = read_metrics(run_dir / "checks.csv")
+    rows = read_metrics(run_dir / "metrics.csv")
+    assert stage["episodes"] == stage["train_episodes"] + stage["check_episodes"] == 50
+    assert stage["check_episodes"] == sum(row["episodes"] for row in checks) > 0
+    assert stage["train_episodes"] == len(rows)
+    after = [row["stage_episode"] for row in checks]
+    assert after[0] >= 10 and all(later - earlier >= 10 for earlier, later in zip(after, after[1:]))
+    assert checks[-1]["episodes"] <= config.success_window  # the last one plays only what the budget has left
+    counted = [row["check_episodes"] for row in rows]
+    assert counted == sorted(counted) and counted[-1] <= stage["check_episodes"]
+
+
+def test_learning_rate_drops_once_a_check_of_the_stage_reached_the_level() -> None:
+    config = TrainConfig(learning_rate=1e-3, learning_rate_drop=0.25, learning_rate_drop_at=0.85)
+    rates = [learning_rate_at(best, config) for best in (None, 0.5, 0.84, 0.85, 0.97)]
+    assert rates == pytest.approx([1e-3, 1e-3, 1e-3, 2.5e-4, 2.5e-4])
+    assert learning_rate_at(0.97, config.replace(learning_rate_drop=1.0)) == pytest.approx(1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("feed", [True, False])
+def test_greedy_checks_feed_the_replay_buffer_only_when_asked(tmp_path: Path, encoder_file: Path,
+                                                              monkeypatch: pytest.MonkeyPatch, feed: bool) -> None:
+    from icl_policy_node.training.trainer import CurriculumTrainer
+
+    honest_check, honest_step = CurriculumTrainer._greedy_success, CurriculumTrainer._step_all
+    in_check, seen = [False], []
+
+    def check(self: CurriculumTrainer, *args: object) -> float:
+        in_check[0] = True
+        try:
+            return honest_check(self, *args)
+        finally:
+            in_check[0] = False
+
+    def step_all(self: CurriculumTrainer, episodes: list, envs: list, epsilon: float, n_step: object,
+                 replay: object) -> dict:
+        seen.append((in_check[0], replay is not None))
+        return honest_step(self, episodes, envs, epsilon, n_step, replay)
+
+    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", check)
+    monkeypatch.setattr(CurriculumTrainer, "_step_all", step_all)
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=30,
+                         min_stage_episodes=10, epsilon_decay_fraction=0.2, greedy_check_every=10,
+                         greedy_check_replay=feed)
+    start_run(config, show_progress=False)
+    assert {fed for checking, fed in seen if checking} == {feed}
+    assert {fed for checking, fed in seen if not checking} == {True}
+
+
+@pytest.mark.slow
+def test_the_polyak_target_can_be_the_policy_that_acts_is_checked_and_kept(tmp_path: Path, encoder_file: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training.trainer import CurriculumTrainer
+
+    rates, snapshots = iter([0.8, 0.3]), []
+
+    def scripted_check(self: CurriculumTrainer, *args: object) -> float:
+        assert self._policy_network() is self.learner.target
+        snapshots.append({k: v.clone() for k, v in self.learner.target.state_dict().items()})
+        return next(rates)
+
+    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", scripted_check)
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=40,
+                         min_stage_episodes=10, epsilon_decay_fraction=0.5, greedy_check_every=10,
+                         target_tau=0.05, policy_network="target")
+    result = start_run(config, show_progress=False)
+    assert len(snapshots) == 2
+    kept = load_checkpoint(result.model_path).model_state
+    for key, value in snapshots[0].items():
+        assert torch.equal(kept[key], value), key

@@ -6,16 +6,16 @@ from pathlib import Path
 
 import pytest
 
-from icl_policy_node import experiments
-from icl_policy_node.config import ConfigError, TrainConfig
-from test_train import encoder_file, tiny_config  # noqa: F401  (a fixture and a helper)
+from icl_policy_node.training import experiments
+from icl_policy_node.core.train_config import ConfigError, TrainConfig
+from policy_fixtures import tiny_config
 
 
 def test_the_paper_experiments_are_all_there() -> None:
     assert set(experiments.EXPERIMENTS) == {"baseline", "reward_shaping", "objects", "maxtime", "epsilon",
                                             "reward_scaling"}
     assert experiments.EXPERIMENTS["baseline"].variants["no curriculum"] == {"curriculum": False,
-                                                                             "reward_shaping": "neutral"}
+                                                                             "reward.shaping": "neutral"}
     assert [v["maxtime"] for v in experiments.EXPERIMENTS["maxtime"].variants.values()] == [100, 200, 400]
     assert len(experiments.EXPERIMENTS["objects"].variants["9 objects"]["objects"]) == 9
     for experiment in experiments.EXPERIMENTS.values():
@@ -35,7 +35,8 @@ def test_unknown_experiment_is_a_clear_error(capsys: pytest.CaptureFixture[str])
     assert "unknown experiment(s) ['sensitivity']; choose from: baseline" in capsys.readouterr().err
 
 
-def test_a_reduced_experiment_writes_its_figure_and_summary(tmp_path: Path, encoder_file: Path) -> None:  # noqa: F811
+@pytest.mark.slow
+def test_a_reduced_experiment_writes_its_figure_and_summary(tmp_path: Path, encoder_file: Path) -> None:
     base = tiny_config(tmp_path / "runs", encoder_file, stage_episodes=20)
     summary = experiments.run_experiment(experiments.EXPERIMENTS["baseline"], base, tmp_path / "out", eval_episodes=4)
     assert (tmp_path / "out" / "baseline.png").read_bytes()[:4] == b"\x89PNG"

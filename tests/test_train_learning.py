@@ -6,14 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icl_instruction_node.parser import parse_instruction
-from icl_policy_node.backend import InProcessBackend
-from icl_policy_node.config import TrainConfig
-from icl_sim_node.tasks import action_count
-from icl_policy_node.encoders import load_encoder
-from icl_policy_node.evaluate import evaluate
-from icl_policy_node.pretrain import pretrain_sim_encoder, save_encoder
-from icl_policy_node.session import start_run
+from icl_instruction_node.core.parser import parse_instruction
+from icl_policy_node.training.inprocess_backend import InProcessBackend
+from icl_policy_node.core.train_config import TrainConfig
+from icl_policy_node.core.encoders import load_encoder
+from icl_policy_node.training.evaluate import evaluate
+from icl_policy_node.training.pretrain import pretrain_sim_encoder, save_encoder
+from icl_policy_node.training.training_run import start_run
 
 INSTRUCTION = "find the bowl, take it"  # the bowl sits in a corner: a random policy rarely gets it in 20 steps
 
@@ -21,13 +20,13 @@ INSTRUCTION = "find the bowl, take it"  # the bowl sits in a corner: a random po
 def random_success(config: TrainConfig, encoder_path: Path, episodes: int = 100) -> float:
     """Success rate of uniformly random actions from the held-out start poses."""
     plan = parse_instruction(config.instruction)
-    backend = InProcessBackend.from_config(config, load_encoder("sim", encoder_path), poses="heldout", n_envs=1)
+    backend = InProcessBackend.from_config(config, load_encoder("sim", encoder_path), start_set="heldout", n_envs=1)
     rng = np.random.default_rng(0)
     successes = 0
     for episode in range(episodes):
         backend.reset(0, plan, episode)
         for _ in range(config.maxtime):
-            result = backend.step(0, int(rng.integers(action_count(plan))))
+            result = backend.step(0, int(rng.integers(plan.n_actions)))
             if result.terminated:
                 successes += result.success
                 break

@@ -5,11 +5,13 @@ from pathlib import Path
 
 import pytest
 
-from icl_policy_node import train_cli
-from icl_policy_node.checkpoint import load_checkpoint
-from icl_policy_node.metrics import read_metrics
-from icl_policy_node.session import ResumeError, resume_run, start_run
-from test_train import encoder_file, tiny_config  # noqa: F401  (a fixture and a helper)
+from icl_policy_node.training import train_cli
+from icl_policy_node.core.checkpoint import load_checkpoint
+from icl_policy_node.training.metrics import read_metrics
+from icl_policy_node.training.training_run import ResumeError, resume_run, start_run
+from policy_fixtures import tiny_config
+
+pytestmark = pytest.mark.slow  # every test trains
 
 
 class Killed(Exception):
@@ -24,7 +26,7 @@ def kill_after(episodes: int):
     return callback
 
 
-def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path) -> None:  # noqa: F811
+def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path) -> None:
     config = tiny_config(tmp_path, encoder_file, checkpoint_every=10)
     with pytest.raises(Killed):
         start_run(config, progress_callback=kill_after(12), show_progress=False)
@@ -44,7 +46,7 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file:
     assert final.n_actions == 4 and final.stage == 1
 
 
-def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file: Path,  # noqa: F811
+def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=20)
     result = start_run(config, show_progress=False)
@@ -54,3 +56,27 @@ def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file:
     assert "maxtime: run has 25, asked 99" in capsys.readouterr().err
     with pytest.raises(ResumeError, match="is not a run folder"):
         resume_run(tmp_path / "nothing-here", show_progress=False)
+
+
+def test_resume_may_change_the_device_and_loads_with_map_location(tmp_path: Path, encoder_file: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from icl_policy_node.training import training_run
+
+    config = tiny_config(tmp_path, encoder_file, checkpoint_every=10, device="auto")
+    with pytest.raises(Killed):
+        start_run(config, progress_callback=kill_after(12), show_progress=False)
+    (run_dir,) = tmp_path.iterdir()
+    locations: list[object] = []
+    real_load = training_run.load_checkpoint
+
+    def spy(path: Path, map_location: object = "cpu") -> object:
+        locations.append(map_location)
+        return real_load(path, map_location=map_location)
+
+    monkeypatch.setattr(training_run, "load_checkpoint", spy)
+    result = resume_run(run_dir, {"device": "cpu"}, show_progress=False)  # another device setting: allowed
+    assert locations == [torch.device("cpu")]
+    assert [s["stage"] for s in result.stages] == [1, 2]
+    assert all(value.device.type == "cpu" for value in load_checkpoint(result.model_path).model_state.values())

@@ -1,6 +1,7 @@
 """The ROS trainer node: ``ros`` backend against a real sim node, ``inprocess`` backend, faults."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 from pathlib import Path
@@ -8,15 +9,17 @@ from pathlib import Path
 import pytest
 from std_msgs.msg import String
 
-from icl_instruction_node.parser import parse_instruction
-from icl_instruction_node.ros_common import LATCHED_QOS
-from icl_policy_node.checkpoint import load_checkpoint
-from icl_policy_node.policy import Policy
-from policy_fixtures import TINY_TRAINING, ros_args
+from icl_instruction_node.core.parser import parse_instruction
+from icl_common.core.topics import TRAINING_TASK_TOPIC
+from icl_common.ros.nodes import LATCHED_QOS
+from icl_policy_node.core.checkpoint import load_checkpoint
+from icl_policy_node.core.policy import Policy
+from icl_sim_node.core.rewards import SHAPED_REWARD
+from icl_sim_node.core.sim_state import TaskRequest
+from policy_fixtures import TINY_TRAINING, ros_args, states_of
 from ros_harness import NodeProcess, collect
 
-pytestmark = pytest.mark.timeout(180)
-TASK_TOPIC = "/training/task"
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 
 def trainer_args(run_dir: Path, **parameters: object) -> list[str]:
@@ -29,14 +32,18 @@ def progress_of(messages: list) -> list[dict]:
     return [json.loads(m.data) for m in messages]
 
 
+@pytest.mark.slow
 def test_ros_backend_trains_against_a_sim_node_from_the_latched_plan(ros_domain, ros_client, tmp_path):
     plan = parse_instruction("find the bread, take it")
     plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
     plans.publish(String(data=plan.to_json()))
     progress = collect(ros_client, String, "/training/progress")
-    with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TASK_TOPIC)), \
-            NodeProcess("trainer", ros_domain, trainer_args(tmp_path / "run", backend="ros",
-                                                            instruction_from_topic=True)) as trainer:
+    requests, states = collect(ros_client, String, TRAINING_TASK_TOPIC), collect(ros_client, String, "/sim/state")
+    reward = dataclasses.replace(SHAPED_REWARD, step_penalty=-0.2)  # the sim's own pays -0.05 a step
+    args = trainer_args(tmp_path / "run", backend="ros", instruction_from_topic=True,
+                        **{"reward.step_penalty": reward.step_penalty})
+    with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TRAINING_TASK_TOPIC)), \
+            NodeProcess("trainer", ros_domain, args) as trainer:
         ros_client.spin_until(lambda: not trainer.alive(), 150, "the trainer to finish")
         ros_client.spin_for(0.5)
         assert trainer.process.returncode == 0, trainer.log()[-3000:]
@@ -52,8 +59,18 @@ def test_ros_backend_trains_against_a_sim_node_from_the_latched_plan(ros_domain,
     assert {"stage", "episode", "success_rate", "epsilon", "sps"} <= set(episodes[-1])
     metrics = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
     assert len(metrics) == 1 + 4, "a header and two episodes per stage"
+    sent = [TaskRequest.from_json(m.data) for m in requests]
+    assert sent and {r.plan for r in sent} <= {plan.stage(0), plan} and all(r.reward == reward for r in sent)
+    paid = [s for s in states_of(states) if s.event == "action" and s.task is not None and s.task.plan == plan]
+    assert paid, "the sim verified the trainer's plan"
+    for state in paid:  # what the ros backend reports: the sim's reward, paid with the trainer's config
+        last = state.task.plan.n_stages - 1
+        expected = reward.scaled_step_penalty + sum(reward.completion_reward(i, i == last) for i in state.task.completed)
+        assert state.reward == pytest.approx(expected) or (state.reward == 0.0 and not state.task.completed)
+    assert any(s.reward == pytest.approx(reward.scaled_step_penalty) for s in paid)
 
 
+@pytest.mark.slow
 def test_inprocess_backend_publishes_progress_and_writes_the_same_checkpoints(ros_domain, ros_client, tmp_path):
     progress = collect(ros_client, String, "/training/progress")
     plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
@@ -72,6 +89,7 @@ def test_inprocess_backend_publishes_progress_and_writes_the_same_checkpoints(ro
     assert documents[-1]["done"] and all(d["backend"] == "inprocess" for d in documents)
 
 
+@pytest.mark.slow
 def test_trainer_waits_for_a_dead_sim_then_goes_on_and_never_leaves_a_broken_checkpoint(ros_domain, ros_client,
                                                                                          tmp_path):
     progress = collect(ros_client, String, "/training/progress")
@@ -79,7 +97,7 @@ def test_trainer_waits_for_a_dead_sim_then_goes_on_and_never_leaves_a_broken_che
     args = trainer_args(run, backend="ros", instruction="find the bread", stage_episodes=40, checkpoint_every=1,
                         answer_timeout=1.0, retry_period=0.5)
     with NodeProcess("trainer", ros_domain, args) as trainer:
-        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TASK_TOPIC)) as sim:
+        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TRAINING_TASK_TOPIC)) as sim:
             ros_client.spin_until(lambda: any("episode" in d for d in progress_of(progress)), 120,
                                   "the first finished episode")
             sim.stop(signal.SIGKILL)
@@ -88,19 +106,21 @@ def test_trainer_waits_for_a_dead_sim_then_goes_on_and_never_leaves_a_broken_che
         assert trainer.alive()
         for checkpoint in (run / "checkpoints").glob("*.pt"):
             load_checkpoint(checkpoint)  # every file there is complete
-        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TASK_TOPIC)):
+        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TRAINING_TASK_TOPIC)):
             ros_client.spin_until(lambda: not trainer.alive(), 120, "the trainer to finish on the new sim")
         assert trainer.process.returncode == 0, trainer.log()[-3000:]
     assert Policy.from_checkpoint(run / "checkpoints" / "model.pt").n_actions == 3
     assert not list((run / "checkpoints").glob(".*.tmp")), "no temporary file left behind"
 
 
+@pytest.mark.slow  # imports torch and the trainer: ~6 s
 def test_bad_backend_parameter_exits_with_status_2_naming_it(ros_domain):
     with NodeProcess("trainer", ros_domain, ros_args(backend="gazebo")) as trainer:
         assert trainer.process.wait(60) == 2
         assert "unsupported backend 'gazebo'" in trainer.log()
 
 
+@pytest.mark.slow
 def test_sigint_stops_training_at_the_next_episode_with_status_130(ros_domain, ros_client, tmp_path):
     progress = collect(ros_client, String, "/training/progress")
     args = trainer_args(tmp_path / "run", instruction="find the bread", stage_episodes=100_000)

@@ -7,9 +7,9 @@ from typing import Iterator
 import numpy as np
 import pytest
 
-from icl_sim_node.layouts import LAYOUTS
-from icl_sim_node.objects import SEG_IDS
-from icl_sim_node.world import (
+from icl_sim_node.core.layouts import LAYOUTS
+from icl_sim_node.core.objects import SEG_IDS
+from icl_sim_node.core.world import (
     MIN_PIXEL_FRACTION, REACH_DISTANCE, VISIBILITY_DISTANCE, Action, KitchenWorld, Pose, WorldConfig, WorldState,
 )
 

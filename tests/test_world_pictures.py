@@ -1,4 +1,4 @@
-"""Episode pictures and the oracle demo (``icl demo``)."""
+"""Episode pictures and the oracle demo (``icl oracle-demo``)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,9 +6,9 @@ from pathlib import Path
 import matplotlib.image
 import pytest
 
-from icl_bringup import demo
-from icl_sim_node.env import ICLKitchenEnv
-from icl_sim_node.pictures import episode_picture, record_oracle_episode
+from icl_bringup.core import oracle_demo as demo
+from icl_sim_node.core.env import ICLKitchenEnv
+from icl_sim_node.core.pictures import episode_picture, record_oracle_episode
 
 
 def test_oracle_episode_record_ends_in_success_with_key_frames() -> None:
@@ -42,9 +42,9 @@ def test_demo_runs_the_paper_instruction_and_saves_pictures(tmp_path: Path, caps
 
 
 @pytest.mark.parametrize(("options", "named"), [
-    (["--instruction", "slice the bread"], "icl demo: layout 'tiny': unsupported verb 'slice'"),
-    (["--instruction", "find the mug"], "icl demo: layout 'tiny': unknown object 'mug' in layout 'tiny'; present: "),
-    (["--image-size", "8"], "icl demo: layout 'tiny': image_size 8 is not allowed; allowed: an int in 16..1024"),
+    (["--instruction", "slice the bread"], "icl oracle-demo: layout 'tiny': unsupported verb 'slice'"),
+    (["--instruction", "find the mug"], "icl oracle-demo: layout 'tiny': unknown object 'mug' in layout 'tiny'; present: "),
+    (["--image-size", "8"], "icl oracle-demo: layout 'tiny': image_size 8 is not allowed; allowed: an int in 16..1024"),
 ])
 def test_demo_with_bad_arguments_exits_2_naming_them(tmp_path: Path, capsys: pytest.CaptureFixture,
                                                       options: list[str], named: str) -> None:
@@ -58,7 +58,7 @@ def test_demo_into_a_folder_it_cannot_make_is_a_clear_error(tmp_path: Path, caps
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     assert demo.main(["--layouts", "tiny", "--out", str(blocker / "demo")]) == 2
-    assert capsys.readouterr().err.startswith(f"icl demo: cannot write pictures to {blocker / 'demo'}: ")
+    assert capsys.readouterr().err.startswith(f"icl oracle-demo: cannot write pictures to {blocker / 'demo'}: ")
     with pytest.raises(SystemExit):
         demo.main(["--layouts", "moon_base"])
     assert "invalid choice: 'moon_base'" in capsys.readouterr().err

@@ -6,6 +6,7 @@
   <description>Parameters, launch file, MCAP recorder, instruct CLI, demo runner and the icl command.</description>
   <maintainer email="maintainers@icl-ros.invalid">icl-ros maintainers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>icl_common</exec_depend>
   <exec_depend>icl_instruction_node</exec_depend>
   <exec_depend>icl_sim_node</exec_depend>
   <exec_depend>icl_policy_node</exec_depend>

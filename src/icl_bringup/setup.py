@@ -22,8 +22,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "record = icl_bringup.recorder:main",
-            "icl = icl_bringup.cli:main",
+            "record = icl_bringup.ros.recorder:main",
+            "icl = icl_bringup.core.cli:main",
         ],
     },
 )

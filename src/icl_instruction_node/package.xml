@@ -6,6 +6,7 @@
   <description>Instruction parser, curriculum stages, tokeniser and the instruction node.</description>
   <maintainer email="maintainers@icl-ros.invalid">icl-ros maintainers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>icl_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>

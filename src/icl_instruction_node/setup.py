@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "instruction_node = icl_instruction_node.instruction_node:main",
+            "instruction_node = icl_instruction_node.ros.instruction_node:main",
         ],
     },
 )

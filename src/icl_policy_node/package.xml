@@ -6,6 +6,7 @@
   <description>Multimodal DQN, incremental curriculum trainer, policy node and ROS-aware trainer.</description>
   <maintainer email="maintainers@icl-ros.invalid">icl-ros maintainers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>icl_common</exec_depend>
   <exec_depend>icl_instruction_node</exec_depend>
   <exec_depend>icl_sim_node</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -23,8 +23,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "policy_node = icl_policy_node.policy_node:main",
-            "trainer = icl_policy_node.trainer_node:main",
+            "policy_node = icl_policy_node.ros.policy_node:main",
+            "trainer = icl_policy_node.ros.trainer_node:main",
         ],
     },
 )

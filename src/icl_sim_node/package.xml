@@ -6,6 +6,7 @@
   <description>PyBullet kitchen world, tasks, oracle, gymnasium env and the simulation node.</description>
   <maintainer email="maintainers@icl-ros.invalid">icl-ros maintainers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>icl_common</exec_depend>
   <exec_depend>icl_instruction_node</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "sim_node = icl_sim_node.sim_node:main",
+            "sim_node = icl_sim_node.ros.sim_node:main",
         ],
     },
 )

@@ -1,4 +1,4 @@
-# Parameters of the icl_sim node (icl_sim_node.sim_bridge.SimNodeConfig; these are its defaults).
+# Parameters of the icl_sim node (icl_sim_node.core.sim_config.SimNodeConfig; these are its defaults).
 # Use: ros2 run icl_sim_node sim_node --ros-args --params-file src/icl_bringup/config/sim.yaml
 icl_sim:
   ros__parameters:
@@ -6,10 +6,12 @@ icl_sim:
     image_size: 128
     seed: 0
     task_stage: -1
-    step_penalty: -0.05
-    stage_rewards: [5.0, 10.0, 15.0, 20.0]
-    reward_scaling: incremental
-    reward_shaping: neutral
+    start_set: heldout
+    reward:            # for plans that bring no reward config (the ROS trainer's bring their own)
+      step_penalty: -0.05
+      stage_rewards: [5.0, 10.0, 15.0, 20.0]
+      scaling: incremental
+      shaping: neutral
     motion_mode: discrete
     control_rate_hz: 20.0
     command_timeout_s: 0.5

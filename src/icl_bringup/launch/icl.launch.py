@@ -2,12 +2,14 @@
 
 Starts the sim, instruction and policy nodes (DESIGN.md graph), optionally the ROS-aware trainer
 (``train:=true``) and the MCAP recorder (``record:=run.mcap``). The sim node reads
-``config/sim.yaml`` of this package unless ``sim_params:=...`` names another file.
+``config/sim.yaml`` of this package unless ``sim_params:=...`` names another file. Discovery stays
+on this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless ``discovery_range:=SUBNET`` opens
+the graph to the subnet (docs/security.md).
 Needs ``launch`` and ``launch_ros``, which the development venv cannot install, so this file is
 only compiled and inspected by the tests there.
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
@@ -29,6 +31,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("checkpoint", default_value="", description="policy checkpoint (policy node parameter)"),
         DeclareLaunchArgument("train", default_value="false", description="run the ROS-aware trainer instead of the policy"),
         DeclareLaunchArgument("record", default_value="", description="MCAP file to record the graph's topics to"),
+        DeclareLaunchArgument("discovery_range", default_value="LOCALHOST",
+                              description="ROS_AUTOMATIC_DISCOVERY_RANGE of every node: LOCALHOST, SUBNET or OFF"),
+        SetEnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", LaunchConfiguration("discovery_range")),
         Node(package="icl_sim_node", executable="sim_node", name="icl_sim", parameters=[sim_params], output="screen"),
         Node(package="icl_instruction_node", executable="instruction_node", name="icl_instruction", output="screen"),
         Node(

@@ -1,0 +1,1 @@
+"""Rclpy-free core of icl_bringup."""

@@ -1,0 +1,29 @@
+"""Default names of the ROS graph's topics and services (DESIGN.md; every node can remap them).
+
+Plain constants without rclpy, so that the rclpy-free config modules (e.g.
+``icl_sim_node.core.sim_config``) and the nodes, the recorder and the CLIs take the same names from
+one place.
+"""
+from __future__ import annotations
+
+CAMERA_TOPIC = "/camera/image_raw"
+ODOM_TOPIC = "/odom"
+SIM_STATE_TOPIC = "/sim/state"
+CMD_VEL_TOPIC = "/cmd_vel"
+INSTRUCTION_TOPIC = "/instruction"
+STAGES_TOPIC = "/instruction/stages"
+#: not in DESIGN.md: an addition listed in docs/ARCHITECTURE.md
+INSTRUCTION_ERROR_TOPIC = "/instruction/error"
+POLICY_STATUS_TOPIC = "/policy/status"
+TRAINING_PROGRESS_TOPIC = "/training/progress"
+#: not in DESIGN.md: the ROS trainer's episode plans (docs/ARCHITECTURE.md); the sim listens there
+#: when started with ``-p stages_topic:=/training/task``
+TRAINING_TASK_TOPIC = "/training/task"
+GRIPPER_SERVICE = "/gripper"
+SIM_RESET_SERVICE = "/sim/reset"
+
+#: The topics of DESIGN.md's graph table, in its order.
+DESIGN_TOPICS: tuple[str, ...] = (
+    CAMERA_TOPIC, ODOM_TOPIC, SIM_STATE_TOPIC, CMD_VEL_TOPIC, INSTRUCTION_TOPIC, STAGES_TOPIC,
+    POLICY_STATUS_TOPIC, TRAINING_PROGRESS_TOPIC,
+)

@@ -1,0 +1,125 @@
+"""Checkpoints (DESIGN.md): one file per save, written to a temp name and renamed into place.
+
+A file holds the Q-network weights, the frozen encoder's weights, the config, the vocabulary,
+the plan, the stage, the action count and a format version; optionally the training state
+(target network, optimizer, trainer progress, RNG states) for ``icl train --resume``.
+Loading uses ``torch.load(..., weights_only=True)``, so a file can never run code; a file of
+another format version, or a corrupt or truncated one, is a :class:`CheckpointError`. Files are
+device-independent: every tensor is saved on the CPU and loaded with ``map_location`` (the CPU
+unless asked otherwise), so a run trained on a GPU resumes on a CPU and the other way round.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from icl_policy_node.core.train_config import ConfigError, TrainConfig
+
+FORMAT_NAME = "icl-mdqn"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be written or read; the message names the file and the reason."""
+
+
+@dataclass
+class Checkpoint:
+    """What one checkpoint file holds (see the module docstring)."""
+
+    config: TrainConfig
+    vocabulary: dict[str, Any]
+    plan: dict[str, Any]
+    stage: int
+    n_actions: int
+    encoder_name: str
+    encoder_state: dict[str, torch.Tensor]
+    model_state: dict[str, torch.Tensor]
+    training_state: dict[str, Any] = field(default_factory=dict)
+
+
+def save_checkpoint(path: str | Path, checkpoint: Checkpoint) -> Path:
+    """Write ``checkpoint`` to ``path`` atomically (temp file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "config": checkpoint.config.to_json(),
+        "vocabulary": json.dumps(checkpoint.vocabulary),
+        "plan": json.dumps(checkpoint.plan),
+        "stage": int(checkpoint.stage),
+        "n_actions": int(checkpoint.n_actions),
+        "encoder_name": checkpoint.encoder_name,
+        "encoder_state": checkpoint.encoder_state,
+        "model_state": checkpoint.model_state,
+        "training_state": checkpoint.training_state,
+    }
+    payload = on_cpu(payload)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(temporary, "wb") as stream:
+            torch.save(payload, stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {error}") from None
+    return path
+
+
+def on_cpu(value: Any) -> Any:
+    """``value`` with every tensor in it (nested dicts, lists, tuples) moved to the CPU."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu()
+    if isinstance(value, dict):
+        return {key: on_cpu(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(on_cpu(item) for item in value)
+    return value
+
+
+def load_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") -> Checkpoint:
+    """Read a checkpoint written by :func:`save_checkpoint`, its tensors on ``map_location``;
+    anything else is a :class:`CheckpointError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint {str(path)!r} is empty (0 bytes): truncated, or still being written")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:  # torch raises many types for truncated, corrupt or hostile files
+        reason = str(error) or type(error).__name__  # some (EOFError) say nothing
+        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or truncated: {reason}") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
+        raise CheckpointError(f"{str(path)!r} is not an {FORMAT_NAME} checkpoint")
+    version = payload.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; "
+                              f"this icl-ros reads version {FORMAT_VERSION}")
+    try:
+        return Checkpoint(
+            config=TrainConfig.from_dict(json.loads(payload["config"])),
+            vocabulary=json.loads(payload["vocabulary"]),
+            plan=json.loads(payload["plan"]),
+            stage=int(payload["stage"]),
+            n_actions=int(payload["n_actions"]),
+            encoder_name=str(payload["encoder_name"]),
+            encoder_state=payload["encoder_state"],
+            model_state=payload["model_state"],
+            training_state=payload.get("training_state") or {},
+        )
+    except (KeyError, TypeError, ValueError, ConfigError) as error:
+        raise CheckpointError(f"checkpoint {str(path)!r} is malformed: {error!r}") from None
+
+
+def export_policy(source: str | Path, destination: str | Path) -> Path:
+    """Copy a checkpoint without its training state (what a policy needs: a few MB instead of ~12)."""
+    return save_checkpoint(destination, replace(load_checkpoint(source), training_state={}))

@@ -1,0 +1,38 @@
+"""Where the networks run: ``auto`` (the GPU when torch sees one, else the CPU), ``cpu`` or ``cuda``.
+
+Nothing else in the package assumes CUDA: the trainer, ``icl evaluate`` and the policy node all
+resolve their ``device`` setting here, and checkpoints hold CPU tensors whatever device wrote them.
+"""
+from __future__ import annotations
+
+import torch
+
+DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+
+
+class DeviceError(ValueError):
+    """A device that is unknown or not present; the message names the devices available."""
+
+
+def available_devices() -> list[str]:
+    """The devices this process can use: ``cpu``, and ``cuda:0`` ... when torch sees GPUs."""
+    return ["cpu"] + [f"cuda:{index}" for index in range(torch.cuda.device_count())]
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device for a ``device`` setting (``auto``, ``cpu``, ``cuda`` or ``cuda:N``).
+
+    ``cuda`` without a GPU (or ``cuda:N`` past the last one) is a :class:`DeviceError` naming the
+    devices available.
+    """
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name == "cuda" or name.startswith("cuda:"):
+        index = name.partition(":")[2]
+        if not torch.cuda.is_available() or (index and (not index.isdigit() or int(index) >= torch.cuda.device_count())):
+            raise DeviceError(f"device {name!r} is not available (torch {torch.__version__} sees no such GPU); "
+                              f"available: {', '.join(['auto'] + available_devices())}")
+        return torch.device(name)
+    raise DeviceError(f"unknown device {name!r}; use one of: {', '.join(DEVICES)} (or cuda:N)")

@@ -1,0 +1,94 @@
+"""A trained MDQN as a greedy policy (no rclpy): what the ROS policy node and ``icl evaluate`` use.
+
+``Policy.from_checkpoint(path).act(image, plan) -> (action, q_values)`` runs the frozen encoder
+on the raw camera image, then the Q network on the plan's model text, and picks the best of the
+actions the plan allows (3 to 5, :attr:`~icl_instruction_node.core.plan.Plan.n_actions`). It takes
+a :class:`Plan` (a stage of one: :meth:`Plan.stage`), never a text: parse instructions first.
+The encoder and the network run on ``device`` (``auto``: a GPU when there is one).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from icl_instruction_node.core.plan import Plan
+from icl_instruction_node.core.tokenizer import Vocabulary
+
+from icl_policy_node.core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
+from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.encoders import EncoderError, build_encoder
+from icl_policy_node.core.model import build_q_network
+
+
+class Policy:
+    """Greedy MDQN policy of one checkpoint."""
+
+    def __init__(self, checkpoint: Checkpoint, device: str = "auto") -> None:
+        self.device = resolve_device(device)
+        self.checkpoint = checkpoint
+        self.config = checkpoint.config
+        self.plan = Plan.from_dict(checkpoint.plan)
+        self.vocabulary = Vocabulary.from_dict(checkpoint.vocabulary)
+        try:
+            self.encoder = build_encoder(checkpoint.encoder_name, checkpoint.encoder_state).to(self.device)
+        except EncoderError as error:
+            raise CheckpointError(f"checkpoint encoder does not load: {error}") from None
+        self.network = build_q_network(self.encoder.feature_dim, np.zeros((len(self.vocabulary), 50), np.float32),
+                                       checkpoint.n_actions, self.config.lstm_hidden, self.config.hidden_sizes)
+        try:
+            self.network.load_state_dict(checkpoint.model_state)
+        except RuntimeError as error:
+            raise CheckpointError(f"checkpoint weights do not fit the MDQN: {error}") from None
+        self.network.to(self.device).eval()
+        self._tokens: dict[str, torch.Tensor] = {}
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, device: str = "auto") -> "Policy":
+        """Load a policy onto ``device``; a missing, corrupt or foreign file is a :class:`CheckpointError`,
+        a device that is not present a :class:`~icl_policy_node.core.devices.DeviceError`."""
+        return cls(load_checkpoint(path), device)
+
+    @property
+    def n_actions(self) -> int:
+        """Actions of the network's head (the last trained stage's count)."""
+        return self.network.n_actions
+
+    def tokens(self, plan: Plan) -> torch.Tensor:
+        """Token ids (1 x T, on the policy's device) of the plan's model text (cached per text)."""
+        text = plan.model_text
+        if text not in self._tokens:
+            ids = self.vocabulary.encode(text, self.config.max_tokens)
+            self._tokens[text] = torch.from_numpy(np.asarray(ids)[None]).to(self.device)
+        return self._tokens[text]
+
+    @torch.no_grad()
+    def act_features(self, features: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
+        """Greedy action and Q-values from frozen image features (feature_dim,) for ``plan``."""
+        _check_plan(plan)
+        allowed = plan.n_actions
+        if allowed > self.n_actions:
+            raise ValueError(f"the plan needs {allowed} actions but this model was trained with {self.n_actions}; "
+                             f"it can follow stages of up to {self.n_actions} actions")
+        q = self.network(torch.from_numpy(np.asarray(features, dtype=np.float32)[None]).to(self.device),
+                         self.tokens(plan))[0, :allowed].cpu()
+        return int(q.argmax()), [float(v) for v in q]
+
+    def act(self, image: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
+        """Greedy action and Q-values for an RGB camera image (H x W x 3 uint8, the training size)."""
+        _check_plan(plan)
+        size = self.config.image_size
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != (size, size, 3):
+            shape, dtype = getattr(image, "shape", None), getattr(image, "dtype", type(image).__name__)
+            raise ValueError(f"image must be a ({size}, {size}, 3) uint8 array (the training camera size), "
+                             f"got shape {shape} dtype {dtype}")
+        features = self.encoder.encode(image[None])[0]
+        return self.act_features(features, plan)
+
+
+def _check_plan(plan: object) -> None:
+    """A ``TypeError`` unless ``plan`` is a :class:`Plan` (the policy parses no text)."""
+    if not isinstance(plan, Plan):
+        raise TypeError(f"the policy acts on a Plan (parse_instruction(text), or plan.stage(k) for a stage), "
+                        f"got {type(plan).__name__}")

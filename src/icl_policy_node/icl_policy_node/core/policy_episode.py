@@ -1,0 +1,116 @@
+"""The policy node's episode bookkeeping, without ROS: which stage runs, when to act, when to stop.
+
+The sim publishes a ``/sim/state`` document (a :class:`~icl_sim_node.core.sim_state.SimState`,
+with a frame) at start, after every primitive and after every reset; ``step`` grows with every
+document, ``episode`` with every reset. The policy keeps at most one action in flight: after an
+action it waits for the ``"action"`` document that answers it before acting on the next frame, so
+a reset or a re-published frame never makes it act twice on one view. It acts only while the
+sim's newest document says that the sim verifies the running stage: a view from before the sim
+took the plan is not the plan's (a plan restarts an episode that has not moved yet).
+
+An episode starts with a plan, a sim reset (the episode id changes) or a restarted sim (its
+step counter goes back, which also forgets the actions in flight). It ends at success (the
+sim's task, about the running stage's plan or one it is a stage of, succeeds or completes the
+stage's last subtask), at failure, or after ``max_steps`` actions. :class:`EpisodeTracker`
+holds that state.
+"""
+from __future__ import annotations
+
+from icl_instruction_node.core.plan import Plan
+from icl_sim_node.core.sim_state import SimState, TaskStatus
+
+
+class EpisodeTracker:
+    """Plan, stage, step count, actions in flight and stop reason of the policy's episode."""
+
+    def __init__(self, max_steps: int, stage: int = -1) -> None:
+        if max_steps <= 0:
+            raise ValueError(f"max_steps must be > 0, got {max_steps!r}")
+        self.max_steps = max_steps
+        self.requested_stage = stage
+        self.plan: Plan | None = None
+        self.stage_index = 0
+        self._stage_plan: Plan | None = None
+        self.step = 0
+        self.in_flight = 0  # actions sent whose "action" document has not arrived yet
+        self.reason = ""  # why the episode stopped: "" while running, "success", "failed", "max_steps"
+        self.episodes = 0
+        self._sim_episode: int | None = None
+        self.sim_step = 0  # the step counter of the newest sim document
+        self._sim_task: TaskStatus | None = None  # the task of the newest sim document
+
+    @property
+    def done(self) -> bool:
+        """True once the episode has stopped (success, failure or max_steps)."""
+        return bool(self.reason)
+
+    @property
+    def stage_plan(self) -> Plan:
+        """The plan of the running stage (what the MDQN follows; its ``model_text`` is what it reads)."""
+        if self._stage_plan is None:
+            raise ValueError("no plan yet")
+        return self._stage_plan
+
+    def set_plan(self, plan: Plan) -> None:
+        """Take a new plan; the stage is the requested one (negative: counted from the end)."""
+        index = self.requested_stage if self.requested_stage >= 0 else plan.n_stages + self.requested_stage
+        if not 0 <= index < plan.n_stages:
+            raise ValueError(f"stage {self.requested_stage} out of range for a plan of {plan.n_stages} stages "
+                             f"(allowed {-plan.n_stages}..{plan.n_stages - 1})")
+        self.plan = plan
+        self.stage_index = index
+        self._stage_plan = plan.stage(index)
+        self.new_episode()
+
+    def new_episode(self) -> None:
+        """Start counting steps again (actions in flight stay counted)."""
+        self.step = 0
+        self.reason = ""
+        self.episodes += 1
+
+    def on_sim_state(self, state: SimState) -> str:
+        """Update from one sim document; returns ``"restart"``, ``"reset"``, ``"duplicate"`` or ``""``.
+
+        A document of the newest step again (DDS may deliver a latched sample twice) is ignored.
+        """
+        if state.step == self.sim_step:
+            return "duplicate"
+        restarted = state.step < self.sim_step
+        reset = self._sim_episode is not None and state.episode != self._sim_episode
+        self.sim_step, self._sim_episode, self._sim_task = state.step, state.episode, state.task
+        if restarted:
+            self.in_flight = 0
+        elif state.event == "action":
+            self.in_flight = max(0, self.in_flight - 1)
+        if restarted or reset:
+            self.new_episode()
+        if state.task is not None and not self.done and self._verifies_stage(state.task):
+            if state.task.success or self.stage_index in state.task.completed:
+                self.reason = "success"
+            elif state.task.failed:
+                self.reason = "failed"
+        return "restart" if restarted else "reset" if reset else ""
+
+    def _verifies_stage(self, task: TaskStatus) -> bool:
+        """Whether the sim's task is the running stage: its plan is the stage plan, or a longer plan
+        the stage plan is a stage of (by structure, never by text)."""
+        if self._stage_plan is None or task.plan.n_stages <= self.stage_index:
+            return False
+        return task.plan.stage(self.stage_index) == self._stage_plan
+
+    def ready_to_act(self) -> bool:
+        """True when there is a plan, the sim verifies its running stage, the episode runs and no
+        action waits for its answer."""
+        return (self.plan is not None and not self.done and self.in_flight == 0 and self._sim_task is not None
+                and self._verifies_stage(self._sim_task))
+
+    def count_action(self) -> None:
+        """Record one action sent; stops the episode at ``max_steps``."""
+        self.step += 1
+        self.in_flight += 1
+        if self.step >= self.max_steps and not self.done:
+            self.reason = "max_steps"
+
+    def forget_in_flight(self) -> None:
+        """Give up waiting for the answers of the actions in flight (the sim lost them)."""
+        self.in_flight = 0

@@ -1,0 +1,1 @@
+"""Rclpy-free training of the MDQN: replay, DQN, curriculum, trainer, evaluation, experiments."""

@@ -1,0 +1,147 @@
+"""Double DQN on the MDQN: Huber loss, gradient clipping, a target network that is either synced
+every ``target_sync_updates`` updates or Polyak-averaged after every update (``target_tau`` > 0).
+
+The discount is per transition (it comes with the n-step transitions of the replay buffer). The
+networks live on ``device``; minibatches come as numpy arrays and are moved there per update.
+With ``bf16`` the update's forward passes run under bfloat16 autocast (AMX/tensor-core matrix
+multiplies; weights, gradients, optimizer state and the loss stay float32); acting is float32.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from icl_policy_node.core.train_config import OPTIMIZERS
+from icl_policy_node.core.model import MultimodalQNetwork, make_target
+from icl_policy_node.training.replay_buffer import Batch
+
+
+class NonFiniteLossError(RuntimeError):
+    """The TD loss became NaN or infinite; the update was not applied."""
+
+
+def double_dqn_targets(rewards: torch.Tensor, discounts: torch.Tensor, next_q_online: torch.Tensor,
+                       next_q_target: torch.Tensor) -> torch.Tensor:
+    """y = r + discount * Q_target(s', argmax_a Q_online(s', a)); discount = gamma^n, or 0 if terminal."""
+    best = next_q_online.argmax(dim=1, keepdim=True)
+    return rewards + discounts * next_q_target.gather(1, best).squeeze(1)
+
+
+def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """target <- (1 - tau) * target + tau * online, parameter by parameter (tau = 1 copies)."""
+    with torch.no_grad():
+        for target_parameter, online_parameter in zip(target.parameters(), online.parameters()):
+            target_parameter.lerp_(online_parameter, tau)
+
+
+def make_optimizer(name: str, parameters: Any, learning_rate: float) -> torch.optim.Optimizer:
+    """RMSProp (the paper's) or Adam, in their fastest CPU implementations."""
+    if name == "rmsprop":
+        return torch.optim.RMSprop(parameters, lr=learning_rate, foreach=True)
+    if name == "adam":
+        return torch.optim.Adam(parameters, lr=learning_rate, fused=True)
+    raise ValueError(f"unsupported optimizer {name!r}; supported: {', '.join(OPTIMIZERS)}")
+
+
+class DQNLearner:
+    """Owns the online and target networks and the optimizer; one :meth:`update` per minibatch."""
+
+    def __init__(self, online: MultimodalQNetwork, optimizer: str = "rmsprop", learning_rate: float = 1e-4,
+                 grad_clip: float = 10.0, target_sync_updates: int = 1000, *, target_tau: float = 0.0,
+                 device: torch.device | str = "cpu", bf16: bool = False) -> None:
+        self.device = torch.device(device)
+        self.online = online.to(self.device)
+        self.optimizer_name = optimizer
+        self.learning_rate = learning_rate
+        self.grad_clip = grad_clip
+        self.target_sync_updates = target_sync_updates
+        self.target_tau = target_tau
+        self.bf16 = bf16
+        self.updates = 0
+        self.target = make_target(online)
+        self.optimizer = make_optimizer(optimizer, online.parameters(), learning_rate)
+
+    def sync_target(self) -> None:
+        """Copy the online weights into the target network."""
+        self.target.load_state_dict(self.online.state_dict())
+
+    def set_learning_rate(self, learning_rate: float) -> None:
+        """Use ``learning_rate`` from the next update on (a schedule; a grown head's optimizer keeps it)."""
+        self.learning_rate = learning_rate
+        for group in self.optimizer.param_groups:
+            group["lr"] = learning_rate
+
+    def grow_actions(self, n_actions: int) -> None:
+        """Grow both heads to ``n_actions`` (trained rows kept) and start a fresh optimizer; same size: no-op."""
+        if n_actions == self.online.n_actions:
+            return
+        self.online.grow_actions(n_actions)
+        self.target = make_target(self.online)
+        self.optimizer = make_optimizer(self.optimizer_name, self.online.parameters(), self.learning_rate)
+
+    def _tensor(self, array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(array).to(self.device)
+
+    def td_loss(self, batch: Batch) -> torch.Tensor:
+        """Huber loss between Q(s, a) and the Double-DQN target (no gradient through the target).
+
+        s and s' share the instruction, so the online network encodes it once; only Q(s, .) keeps
+        an autograd graph (the next-state passes of online and target run without one).
+        """
+        features, next_features, tokens = map(self._tensor, (batch.features, batch.next_features, batch.tokens))
+        with torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
+            text = self.online.text_features(tokens)
+            q = self.online.q_from_text(features, text)
+            with torch.no_grad():
+                next_q_online = self.online.q_from_text(next_features, text)
+                next_q_target = self.target(next_features, tokens)
+        targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
+                                     next_q_online.float(), next_q_target.float())
+        chosen = q.float().gather(1, self._tensor(batch.actions).unsqueeze(1)).squeeze(1)
+        return F.smooth_l1_loss(chosen, targets)
+
+    def update(self, batch: Batch) -> float:
+        """One gradient step on ``batch``; returns the loss. A non-finite loss raises, changing nothing."""
+        loss = self.td_loss(batch)
+        value = float(loss.item())
+        if not math.isfinite(value):
+            raise NonFiniteLossError(f"TD loss is {value} at update {self.updates}")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        if self.target_tau > 0:
+            polyak_update(self.target, self.online, self.target_tau)
+        elif self.updates % self.target_sync_updates == 0:
+            self.sync_target()
+        return value
+
+    @torch.inference_mode()
+    def q_values(self, features: np.ndarray, tokens: np.ndarray, network: nn.Module | None = None) -> np.ndarray:
+        """Q-values (N x n_actions) of ``network`` (default: the online one), in float32."""
+        return (network or self.online)(self._tensor(features), self._tensor(tokens)).cpu().numpy()
+
+    def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float, rng: np.random.Generator,
+            network: nn.Module | None = None) -> np.ndarray:
+        """Epsilon-greedy actions of ``network`` (default: the online one) for N states."""
+        greedy = self.q_values(features, tokens, network).argmax(axis=1)
+        explore = rng.random(len(greedy)) < epsilon
+        return np.where(explore, rng.integers(0, self.online.n_actions, size=len(greedy)), greedy)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Online, target and optimizer state plus the update count (for checkpoints and resume)."""
+        return {"online": self.online.state_dict(), "target": self.target.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output (the heads must already have the saved action count)."""
+        self.online.load_state_dict(state["online"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.updates = int(state["updates"])

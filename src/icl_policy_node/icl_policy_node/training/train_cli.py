@@ -1,0 +1,126 @@
+"""``icl train``: train the MDQN on an instruction with the incremental curriculum.
+
+Examples::
+
+    icl train --instruction "find the bread, take it, go to the fridge, and place the bread inside"
+    icl train --objects 9 --instruction "find the bread"
+    icl train --no-curriculum --instruction "find the bread, take it"
+    icl train --resume runs/ICLKitchen-v0__icl__1__1765600000
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from icl_instruction_node.core.plan import InstructionError
+
+from icl_policy_node.core.checkpoint import CheckpointError, export_policy
+from icl_policy_node.core.devices import DeviceError
+from icl_policy_node.core.train_config import PRESETS, ConfigError, TrainConfig, preset
+from icl_policy_node.training.curriculum import resolve_objects
+from icl_policy_node.core.encoders import EncoderError
+from icl_policy_node.training.training_run import ResumeError, resume_run, start_run
+from icl_policy_node.training.trainer import TrainingError
+
+#: Flags that set one config field each: flag -> (field, type, help).
+FIELD_FLAGS: dict[str, tuple[str, type, str]] = {
+    "--instruction": ("instruction", str, "the instruction to learn (parsed into curriculum stages)"),
+    "--layout": ("layout", str, "world layout (kitchen, galley, island, tiny)"),
+    "--seed": ("seed", int, "seed of everything (torch, numpy, random, world)"),
+    "--exp-name": ("exp_name", str, "experiment name used in the run folder's name"),
+    "--runs-dir": ("runs_dir", str, "folder that holds the run folders"),
+    "--encoder": ("encoder", str, "frozen visual encoder: sim (default) or resnet18"),
+    "--encoder-weights": ("encoder_weights", str, "weights file of the encoder (required for resnet18)"),
+    "--stage-episodes": ("stage_episodes", int, "episode budget of each stage"),
+    "--maxtime": ("maxtime", int, "step limit of an episode"),
+    "--image-size": ("image_size", int, "camera image side in pixels (128; 224 for resnet18)"),
+    "--epsilon": ("epsilon_start", float, "exploration rate at the start of the first stage "
+                  "(later stages: --set epsilon_restart=...)"),
+    "--device": ("device", str, "where the networks run: auto (a GPU if present), cpu or cuda; "
+                 "a resumed run may change it"),
+}
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` for a :class:`TrainConfig` field, the value converted to the field's type."""
+    defaults = TrainConfig.field_defaults()
+    key, separator, value = text.partition("=")
+    if not separator or key not in defaults:
+        raise ConfigError(f"--set takes KEY=VALUE with KEY one of: {', '.join(defaults)}; got {text!r}")
+    default = defaults[key]
+    try:
+        if isinstance(default, bool):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError("expected true or false")
+            return key, value.lower() in ("true", "1")
+        if isinstance(default, tuple):
+            kind = type(default[0]) if default else str
+            return key, tuple(kind(part) for part in value.split(",") if part)
+        return key, type(default)(value)
+    except ValueError as error:
+        raise ConfigError(f"bad value for {key}: {value!r} ({error})") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``icl train`` argument parser."""
+    parser = argparse.ArgumentParser(prog="icl train", description=__doc__.splitlines()[0].replace("``", ""),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n".join(__doc__.splitlines()[2:]).replace("``", ""))
+    parser.add_argument("--preset", default="default", help=f"starting config: {', '.join(PRESETS)}")
+    for flag, (_, kind, text) in FIELD_FLAGS.items():
+        parser.add_argument(flag, type=kind, help=text)
+    parser.add_argument("--objects", help="training objects, sampled per episode: 'bowl,bread,vase' or a count (9)")
+    parser.add_argument("--no-curriculum", action="store_true", help="train only the final stage, from scratch, "
+                        "with the whole budget (the paper's baseline)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any other config field")
+    parser.add_argument("--resume", metavar="RUN", help="continue a killed run folder from its last checkpoint")
+    parser.add_argument("--copy-model", metavar="PATH", help="when done, write the final model here "
+                        "(without the training state, as shipped)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def asked_changes(args: argparse.Namespace) -> dict[str, Any]:
+    """The config fields the command line sets explicitly (on top of the preset)."""
+    changes: dict[str, Any] = {}
+    for flag, (field, _, _) in FIELD_FLAGS.items():
+        value = getattr(args, flag.lstrip("-").replace("-", "_"))
+        if value is not None:
+            changes[field] = value
+    if args.objects is not None:
+        changes["objects"] = resolve_objects(args.objects)
+    if args.no_curriculum:
+        changes["curriculum"] = False
+    changes.update(parse_assignment(text) for text in args.set)
+    return changes
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``icl train``; returns 0 when done, 2 for bad input, 1 when training had to stop."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    try:
+        changes = asked_changes(args)
+        if args.resume:
+            result = resume_run(Path(args.resume), changes, show_progress=not args.no_progress)
+        else:
+            config: TrainConfig = preset(args.preset).replace(**changes)
+            result = start_run(config, show_progress=not args.no_progress)
+    except (InstructionError, ConfigError, EncoderError, ResumeError, CheckpointError, DeviceError) as error:
+        print(f"icl train: {error}", file=sys.stderr)
+        return 2
+    except TrainingError as error:
+        print(f"icl train: {error}", file=sys.stderr)
+        return 1
+    if args.copy_model:
+        export_policy(result.model_path, args.copy_model)
+    print(json.dumps({"run_dir": str(result.run_dir), "model": str(result.model_path),
+                      "seconds": round(result.seconds, 1),
+                      "train_episodes": sum(stage["train_episodes"] for stage in result.stages),
+                      "check_episodes": sum(stage["check_episodes"] for stage in result.stages),
+                      "stages": result.stages}, indent=2))
+    return 0

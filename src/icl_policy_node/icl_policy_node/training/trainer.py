@@ -1,0 +1,383 @@
+"""The incremental-curriculum DQN trainer, independent of where the environment runs.
+
+The trainer talks to an :class:`EnvBackend`: ``n_envs`` environments that it resets with a plan
+and steps one action at a time, and that return frozen image *features* (never images). The
+in-process backend (:mod:`icl_policy_node.training.inprocess_backend`) steps ``icl_sim_node`` worlds directly; a
+ROS backend can step a sim node over topics and services behind the same interface.
+
+Stage k starts from stage k-1's weights (the action head grows, trained rows kept), with a
+fresh replay buffer and epsilon restarting (``epsilon_restart``). A stage ends on its budget or
+when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
+one that runs out of budget keeps the weights of its best greedy check. The budget counts every
+episode the agent plays: training episodes and greedy-check episodes. The trainer writes
+``metrics.csv`` (one row per training episode), ``checks.csv`` (one row per greedy check),
+TensorBoard scalars, ``curves/stage<k>.png`` and checkpoints into the run folder, and calls an
+optional progress callback with a JSON-able dict after every training episode.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import random
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from icl_instruction_node.core.plan import Plan
+from icl_instruction_node.core.tokenizer import Vocabulary
+
+from icl_policy_node.core.checkpoint import Checkpoint, save_checkpoint
+from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.train_config import TrainConfig
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
+                                                  stage_done)
+from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
+from icl_policy_node.core.encoders import FrozenEncoder
+from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
+from icl_policy_node.core.model import build_q_network
+from icl_policy_node.training.replay_buffer import NStepAccumulator, ReplayBuffer
+
+LOG = logging.getLogger("icl.train")
+
+#: Called after every finished episode with {stage, episode, success_rate, epsilon, sps, ...}.
+ProgressCallback = Callable[[dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What a backend returns for one action in one environment."""
+
+    features: np.ndarray  # frozen image features of the new state (feature_dim,)
+    reward: float
+    terminated: bool  # the task succeeded or failed for good (not a time limit)
+    success: bool
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class EnvBackend(Protocol):
+    """``n_envs`` environments that take a plan, step one action and give back frozen features."""
+
+    n_envs: int
+    feature_dim: int
+
+    def reset(self, env: int, plan: Plan, seed: int) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode of ``plan`` in environment ``env`` (start pose drawn from ``seed``)."""
+        ...
+
+    def step(self, env: int, action: int) -> StepResult:
+        """Apply ``action`` in environment ``env``; the trainer handles the ``maxtime`` limit."""
+        ...
+
+    def close(self) -> None:
+        """Release the environments."""
+        ...
+
+
+class TrainingError(RuntimeError):
+    """Training had to stop (e.g. a NaN loss); the message says where and what was kept."""
+
+
+@dataclass
+class Progress:
+    """Where the run is; JSON-able and saved in every checkpoint for ``--resume``."""
+
+    stage_position: int = 0  # index into the run's stage list
+    stage_episodes: int = 0  # training episodes of the current stage
+    stage_check_episodes: int = 0  # greedy-check episodes of the current stage
+    episodes: int = 0  # training episodes of the run
+    check_episodes: int = 0  # greedy-check episodes of the run
+    env_steps: int = 0
+    updates: int = 0
+    wall_time: float = 0.0
+    success_history: list[bool] = field(default_factory=list)
+    stage_results: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def stage_played(self) -> int:
+        """Every episode of the current stage, training and checks (what its budget counts)."""
+        return self.stage_episodes + self.stage_check_episodes
+
+
+@dataclass
+class _Episode:
+    start_index: int  # episodes started before it in this stage (and session)
+    object_index: int
+    tokens: np.ndarray
+    features: np.ndarray
+    steps: int = 0
+    total_reward: float = 0.0
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python's, numpy's and torch's global generators."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class CurriculumTrainer:
+    """Trains the MDQN through the stages of one instruction (see the module docstring)."""
+
+    def __init__(self, config: TrainConfig, plan: Plan, backend: EnvBackend, encoder: FrozenEncoder,
+                 vocabulary: Vocabulary, run_dir: Path, progress_callback: ProgressCallback | None = None,
+                 show_progress: bool = True) -> None:
+        if backend.feature_dim != encoder.feature_dim:
+            raise ValueError(f"backend gives {backend.feature_dim}-d features, encoder makes {encoder.feature_dim}-d")
+        seed_everything(config.seed)
+        self.config = config
+        self.plan = plan
+        self.backend = backend
+        self.encoder = encoder
+        self.vocabulary = vocabulary
+        self.run_dir = Path(run_dir)
+        self.progress_callback = progress_callback
+        self.show_progress = show_progress
+        self.stages = build_stages(plan, config)
+        self.stage_tokens = [np.stack([vocabulary.encode(p.model_text, config.max_tokens) for p in stage.plans])
+                             for stage in self.stages]
+        network = build_q_network(encoder.feature_dim, vocabulary.embedding_matrix(), self.stages[0].n_actions,
+                                  config.lstm_hidden, config.hidden_sizes)
+        self.device = resolve_device(config.device)
+        self.encoder.to(self.device)
+        self.learner = DQNLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
+                                  config.target_sync_updates, target_tau=config.target_tau, device=self.device,
+                                  bf16=config.bf16_updates)
+        self.rng = np.random.default_rng(config.seed)
+        self.progress = Progress()
+        self._resumed_after: tuple[int, int] | None = None  # (training, check) episodes at the checkpoint
+        self._session_start = time.perf_counter()
+        self._wall_at_start = 0.0
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        """Where checkpoints go: ``latest.pt`` (resume), ``stage<k>.pt`` and ``model.pt`` (final)."""
+        return self.run_dir / "checkpoints"
+
+    def restore(self, checkpoint: Checkpoint) -> None:
+        """Continue from a checkpoint's training state (weights, optimizer, progress, RNGs)."""
+        state = checkpoint.training_state
+        if not state:
+            raise TrainingError("the checkpoint has no training state to resume from")
+        self.learner.grow_actions(checkpoint.n_actions)
+        self.learner.load_state_dict(state["learner"])
+        self.progress = Progress(**json.loads(state["progress"]))
+        self.rng.bit_generator.state = json.loads(state["numpy_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        self._resumed_after = (self.progress.episodes, self.progress.check_episodes)
+        self._wall_at_start = self.progress.wall_time
+
+    def train(self) -> list[dict[str, Any]]:
+        """Train every remaining stage; returns one summary dict per stage."""
+        LOG.info("training %s in %d stage(s); config:\n%s", self.plan.text, len(self.stages), self.config.to_json())
+        self._session_start = time.perf_counter()
+        logger = MetricsLogger(self.run_dir, self._resumed_after)
+        try:
+            while self.progress.stage_position < len(self.stages):
+                self._train_stage(self.stages[self.progress.stage_position], logger)
+        finally:
+            logger.close()
+        return self.progress.stage_results
+
+    def _start_episode(self, stage: Stage, env: int, start_index: int) -> _Episode:
+        object_index = int(self.rng.integers(len(stage.objects)))
+        features, _ = self.backend.reset(env, stage.plans[object_index], int(self.rng.integers(2**31)))
+        tokens = self.stage_tokens[self.progress.stage_position][object_index]
+        return _Episode(start_index, object_index, tokens, features)
+
+    def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
+        config, progress, n_envs = self.config, self.progress, self.backend.n_envs
+        self.learner.grow_actions(stage.n_actions)
+        replay = ReplayBuffer(config.replay_capacity, self.encoder.feature_dim, config.max_tokens,
+                              seed=int(self.rng.integers(2**31)))
+        window = SuccessWindow(config.success_window, progress.success_history)
+        n_step, episodes = self._fresh_episodes(stage, 0)
+        started, greedy, next_check = n_envs, None, max(stage.min_episodes, progress.stage_episodes)
+        best: tuple[float, dict[str, torch.Tensor]] | None = None  # best greedy check: (success, weights)
+        losses: deque[float] = deque(maxlen=100)
+        stage_start, steps_at_start, update_credit = time.perf_counter(), progress.env_steps, 0.0
+        bar = tqdm(total=stage.episode_budget, initial=progress.stage_played, desc=stage.name,
+                   disable=not self.show_progress, dynamic_ncols=True)
+        try:
+            while not stage_done(progress.stage_played, stage, greedy, config.success_threshold):
+                if progress.stage_episodes >= next_check:
+                    played = progress.stage_played
+                    greedy = self._greedy_success(stage, replay, logger)
+                    bar.update(progress.stage_played - played)
+                    if best is None or greedy > best[0]:
+                        best = (greedy, copy.deepcopy(self._policy_network().state_dict()))
+                    next_check = progress.stage_episodes + config.greedy_check_every
+                    for episode in episodes:
+                        window.abandon(episode.start_index)
+                    n_step, episodes = self._fresh_episodes(stage, started)
+                    started += n_envs
+                    continue
+                epsilon = epsilon_at(progress.stage_episodes, stage, config, progress.stage_position == 0)
+                self.learner.set_learning_rate(learning_rate_at(best[0] if best else None, config))
+                results = self._step_all(episodes, list(range(n_envs)), epsilon, n_step, replay)
+                update_credit += n_envs * config.updates_per_step
+                while len(replay) >= config.learning_starts and update_credit >= 1.0:
+                    losses.append(self._update(replay, stage))
+                    update_credit -= 1.0
+                sps = (progress.env_steps - steps_at_start) / max(1e-9, time.perf_counter() - stage_start)
+                for env, result in results.items():
+                    if result is None:
+                        continue
+                    if progress.stage_played < stage.episode_budget:
+                        row = self._finish_episode(stage, episodes[env], result.success, epsilon, losses, sps,
+                                                   window)
+                        logger.log_episode(row, window.rate)
+                        bar.update(1)
+                        bar.set_postfix(success=f"{window.rate:.2f}", eps=f"{epsilon:.2f}", sps=f"{sps:.0f}")
+                        if progress.episodes % config.checkpoint_every == 0:
+                            logger.flush()
+                            self._save("latest.pt", stage.index)
+                    episodes[env] = self._start_episode(stage, env, started)
+                    started += 1
+        finally:
+            bar.close()
+        if best is not None:  # the checked weights: those that passed, or (out of budget) the best checked ones
+            if best[0] != greedy:
+                LOG.info("%s: keeping the weights of its best greedy check (%.3f; last %.3f)", stage.name, best[0],
+                         greedy)
+            greedy = best[0]
+            self.learner.online.load_state_dict(best[1])
+            self.learner.sync_target()
+        self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger)
+
+    def _fresh_episodes(self, stage: Stage, first_index: int) -> tuple[NStepAccumulator, list[_Episode]]:
+        """New episodes (start indices from ``first_index``) in every environment, dropping those in
+        flight, and an empty n-step window."""
+        n_envs = self.backend.n_envs
+        n_step = NStepAccumulator(n_envs, self.config.n_step, self.config.gamma)
+        return n_step, [self._start_episode(stage, env, first_index + env) for env in range(n_envs)]
+
+    def _step_all(self, episodes: list[_Episode], envs: list[int], epsilon: float, n_step: NStepAccumulator,
+                  replay: ReplayBuffer | None) -> dict[int, StepResult | None]:
+        """One epsilon-greedy step of the policy network in each of ``envs``; transitions go to
+        ``replay`` (None: nowhere).
+
+        Returns, per environment, the final step's result if its episode ended, else None.
+        """
+        features = np.stack([episodes[env].features for env in envs])
+        tokens = np.stack([episodes[env].tokens for env in envs])
+        actions = self.learner.act(features, tokens, epsilon, self.rng, self._policy_network())
+        ended: dict[int, StepResult | None] = {}
+        transitions = []
+        for row, env in enumerate(envs):
+            episode, result = episodes[env], self.backend.step(env, int(actions[row]))
+            episode.steps += 1
+            episode.total_reward += result.reward
+            episode.features = result.features
+            over = result.terminated or episode.steps >= self.config.maxtime
+            transitions += n_step.push(env, features[row], tokens[row], int(actions[row]), result.reward,
+                                       result.features, result.terminated, over)
+            ended[env] = result if over else None
+        if transitions and replay is not None:
+            replay.add(*(np.array(column) for column in zip(*transitions)))
+        self.progress.env_steps += len(envs)
+        return ended
+
+    def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger) -> float:
+        """Success of the frozen greedy policy over ``success_window`` episodes from training poses.
+
+        While training, the weights change every few steps, which breaks loops that the frozen
+        greedy policy (what ``icl evaluate`` and the policy node run) would stay in; so the stage's
+        exit is judged on these episodes. With ``greedy_check_replay`` their transitions go to the
+        replay buffer, so that the loops they find are trained away. They count toward the stage's
+        budget; a check that the budget's rest cannot fit plays only that rest.
+        """
+        replay_or_none = replay if self.config.greedy_check_replay else None
+        progress, n_envs, outcomes = self.progress, self.backend.n_envs, []
+        size = min(self.config.success_window, stage.episode_budget - progress.stage_played)
+        start_steps = progress.env_steps
+        while len(outcomes) < size:
+            n_step, episodes = self._fresh_episodes(stage, 0)
+            active = list(range(min(n_envs, size - len(outcomes))))
+            while active:
+                ended = self._step_all(episodes, active, 0.0, n_step, replay_or_none)
+                outcomes += [result.success for result in ended.values() if result is not None]
+                active = [env for env in active if ended[env] is None]
+        rate = sum(outcomes) / len(outcomes)
+        progress.stage_check_episodes += len(outcomes)
+        progress.check_episodes += len(outcomes)
+        logger.log_check({"stage": stage.index + 1, "stage_episode": progress.stage_episodes,
+                          "episodes": len(outcomes), "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
+                          "check_episodes": progress.check_episodes, "wall_time": self._wall_time()},
+                         progress.episodes)
+        LOG.info("%s after %d episodes: greedy success %.3f", stage.name, progress.stage_episodes, rate)
+        return rate
+
+    def _policy_network(self) -> torch.nn.Module:
+        """The weights that act (training episodes, epsilon-greedy, and greedy checks) and that a stage
+        keeps: the online network, or with ``policy_network = "target"`` the Polyak-averaged target."""
+        return self.learner.target if self.config.policy_network == "target" else self.learner.online
+
+    def _update(self, replay: ReplayBuffer, stage: Stage) -> float:
+        try:
+            loss = self.learner.update(replay.sample(self.config.batch_size))
+        except NonFiniteLossError as error:
+            latest = self.checkpoint_dir / "latest.pt"
+            kept = f"last good checkpoint: {latest}" if latest.exists() else "no checkpoint was saved yet"
+            raise TrainingError(f"{stage.name} stopped: {error}; {kept}") from None
+        self.progress.updates = self.learner.updates
+        return loss
+
+    def _finish_episode(self, stage: Stage, episode: _Episode, success: bool, epsilon: float,
+                        losses: deque[float], sps: float, window: SuccessWindow) -> dict[str, Any]:
+        progress = self.progress
+        window.add(episode.start_index, success)
+        progress.success_history = list(window.outcomes)
+        progress.stage_episodes += 1
+        progress.episodes += 1
+        row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
+               "object": stage.objects[episode.object_index], "return": episode.total_reward,
+               "length": episode.steps, "success": int(success), "epsilon": epsilon,
+               "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
+               "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}
+        if self.progress_callback is not None:
+            self.progress_callback({"stage": stage.index + 1, "n_stages": self.plan.n_stages,
+                                    "stage_text": stage.plans[0].text, "episode": progress.stage_episodes,
+                                    "episode_budget": stage.episode_budget, "success_rate": window.rate,
+                                    "epsilon": epsilon, "sps": sps, "env_steps": progress.env_steps,
+                                    "check_episodes": progress.stage_check_episodes})
+        return row
+
+    def _end_stage(self, stage: Stage, window: SuccessWindow, greedy: float | None, seconds: float,
+                   logger: MetricsLogger) -> None:
+        progress = self.progress
+        result = {"stage": stage.index + 1, "text": stage.plans[0].text, "episodes": progress.stage_played,
+                  "train_episodes": progress.stage_episodes, "check_episodes": progress.stage_check_episodes,
+                  "train_success_rate": window.rate, "greedy_success_rate": greedy, "env_steps": progress.env_steps,
+                  "seconds": round(seconds, 1), "n_actions": stage.n_actions}
+        LOG.info("finished %s: %s", stage.name, json.dumps(result))
+        progress.stage_results.append(result)
+        progress.stage_position += 1
+        progress.stage_episodes = progress.stage_check_episodes = 0
+        progress.success_history = []
+        logger.flush()
+        rows = [row for row in read_metrics(logger.csv_path) if row["stage"] == stage.index + 1]
+        plot_stage_curve(rows, f"{stage.name}: {stage.plans[0].text}", self.run_dir / "curves" / f"{stage.name}.png",
+                         self.config.success_window)
+        self._save(f"{stage.name}.pt", stage.index)
+        self._save("latest.pt", stage.index)
+        if progress.stage_position == len(self.stages):
+            self._save("model.pt", stage.index)
+
+    def _wall_time(self) -> float:
+        return self._wall_at_start + time.perf_counter() - self._session_start
+
+    def _save(self, name: str, stage_index: int) -> Path:
+        self.progress.wall_time = self._wall_time()
+        training_state = {"learner": self.learner.state_dict(), "progress": json.dumps(asdict(self.progress)),
+                          "numpy_rng": json.dumps(self.rng.bit_generator.state), "torch_rng": torch.get_rng_state()}
+        checkpoint = Checkpoint(self.config, self.vocabulary.to_dict(), self.plan.to_dict(), stage_index,
+                                self.learner.online.n_actions, self.encoder.name, self.encoder.state_dict(),
+                                self.learner.online.state_dict(), training_state)
+        return save_checkpoint(self.checkpoint_dir / name, checkpoint)

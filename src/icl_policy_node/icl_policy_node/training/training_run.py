@@ -1,0 +1,152 @@
+"""Setting up, running and resuming one training run (what ``icl train`` and the ROS trainer share).
+
+A run lives in ``<runs_dir>/ICLKitchen-v0__<exp_name>__<seed>__<unix time>/`` (CleanRL-style
+name) with ``config.json``, ``metrics.csv``, ``tensorboard/``, ``curves/``, ``checkpoints/`` and,
+for the ``sim`` encoder pretrained on the fly, ``encoder_sim.pt``.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+
+from icl_instruction_node.core.parser import parse_instruction
+from icl_instruction_node.core.plan import Plan
+from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
+
+from icl_policy_node.core.checkpoint import load_checkpoint
+from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.train_config import TrainConfig
+from icl_policy_node.training.curriculum import training_objects
+from icl_policy_node.core.encoders import FrozenEncoder, build_encoder, load_encoder
+from icl_policy_node.training.pretrain import PretrainResult, pretrain_sim_encoder, save_encoder
+from icl_policy_node.training.trainer import CurriculumTrainer, EnvBackend, ProgressCallback
+from icl_sim_node.core.env import ENV_ID
+
+LOG = logging.getLogger("icl.train")
+CONFIG_FILE = "config.json"
+#: Fields a resumed run may change: where it runs, not what it computes.
+RUNTIME_FIELDS: tuple[str, ...] = ("device",)
+
+#: Builds the environment backend of a run from its config and frozen encoder.
+BackendFactory = Callable[[TrainConfig, FrozenEncoder], EnvBackend]
+
+
+class ResumeError(ValueError):
+    """A run that cannot be resumed as asked; the message names the run and the reason."""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a finished run produced."""
+
+    run_dir: Path
+    model_path: Path
+    stages: list[dict[str, Any]]
+    seconds: float
+
+
+def run_name(config: TrainConfig, unix_time: int | None = None) -> str:
+    """``ICLKitchen-v0__<exp_name>__<seed>__<unix time>``."""
+    return f"{ENV_ID}__{config.exp_name}__{config.seed}__{int(time.time()) if unix_time is None else unix_time}"
+
+
+def vocabulary_for(plan: Plan, config: TrainConfig) -> Vocabulary:
+    """The vocabulary of every stage text of the plan retargeted to every training object."""
+    texts = [text for name in training_objects(plan, config) for text in plan.retarget(name).stages]
+    return build_vocabulary(texts)
+
+
+def prepare_encoder(config: TrainConfig) -> tuple[FrozenEncoder, PretrainResult | None]:
+    """The run's frozen encoder: from ``encoder_weights``, or (``sim`` without weights) pretrained now."""
+    if config.encoder == "resnet18" or config.encoder_weights:
+        return load_encoder(config.encoder, config.encoder_weights or None), None
+    LOG.info("pretraining the sim encoder on layout %r (%d frames)", config.layout, config.pretrain_frames)
+    result = pretrain_sim_encoder(config.layout, config.image_size, config.pretrain_frames, config.pretrain_epochs,
+                                  config.seed)
+    LOG.info("sim encoder: %.1f s, held-out visibility accuracy %.3f", result.seconds,
+             result.validation_visible_accuracy)
+    return build_encoder("sim", result.state_dict), result
+
+
+def _default_backend(config: TrainConfig, encoder: FrozenEncoder) -> EnvBackend:
+    from icl_policy_node.training.inprocess_backend import InProcessBackend
+
+    return InProcessBackend.from_config(config, encoder)
+
+
+def _run(trainer: CurriculumTrainer, backend: EnvBackend, started: float) -> RunResult:
+    try:
+        stages = trainer.train()
+    finally:
+        backend.close()
+    return RunResult(trainer.run_dir, trainer.checkpoint_dir / "model.pt", stages, time.perf_counter() - started)
+
+
+def start_run(config: TrainConfig, progress_callback: ProgressCallback | None = None, show_progress: bool = True,
+              backend_factory: BackendFactory = _default_backend, run_dir: Path | None = None) -> RunResult:
+    """Parse the instruction, build the encoder, create the run folder and train every stage."""
+    started = time.perf_counter()
+    resolve_device(config.device)  # a missing GPU fails before any work
+    torch.set_num_threads(config.torch_threads)
+    plan = parse_instruction(config.instruction)
+    training_objects(plan, config)  # bad objects fail before any work
+    encoder, pretrained = prepare_encoder(config)
+    run_dir = run_dir or Path(config.runs_dir) / run_name(config)
+    run_dir.mkdir(parents=True, exist_ok=False)
+    (run_dir / CONFIG_FILE).write_text(config.to_json())
+    if pretrained is not None:
+        save_encoder(run_dir / "encoder_sim.pt", pretrained, config.layout)
+    backend = backend_factory(config, encoder)
+    trainer = CurriculumTrainer(config, plan, backend, encoder, vocabulary_for(plan, config), run_dir,
+                                progress_callback, show_progress)
+    return _run(trainer, backend, started)
+
+
+def saved_config(run_dir: Path) -> TrainConfig:
+    """The config a run folder was started with."""
+    path = run_dir / CONFIG_FILE
+    if not path.is_file():
+        raise ResumeError(f"{str(run_dir)!r} is not a run folder (no {CONFIG_FILE})")
+    return TrainConfig.from_dict(json.loads(path.read_text()))
+
+
+def check_same_config(run_dir: Path, asked: dict[str, Any]) -> TrainConfig:
+    """The run's saved config with the asked :data:`RUNTIME_FIELDS`, if every other value in ``asked``
+    matches it; else a :class:`ResumeError`."""
+    saved = saved_config(run_dir)
+    runtime = {k: asked[k] for k in RUNTIME_FIELDS if k in asked}
+    saved = saved.replace(**runtime)
+    merged = saved.replace(**asked)
+    differing = {k: (getattr(saved, k), v) for k, v in merged.to_dict().items() if saved.to_dict()[k] != v}
+    if differing:
+        details = "; ".join(f"{k}: run has {old!r}, asked {new!r}" for k, (old, new) in sorted(differing.items()))
+        raise ResumeError(f"cannot resume {str(run_dir)!r} with a different config ({details})")
+    return saved
+
+
+def resume_run(run_dir: Path, asked: dict[str, Any] | None = None, progress_callback: ProgressCallback | None = None,
+               show_progress: bool = True, backend_factory: BackendFactory = _default_backend) -> RunResult:
+    """Continue a killed run from ``checkpoints/latest.pt`` (the replay buffer starts empty again)."""
+    started = time.perf_counter()
+    run_dir = Path(run_dir)
+    config = check_same_config(run_dir, asked or {})
+    latest = run_dir / "checkpoints" / "latest.pt"
+    if not latest.is_file():
+        raise ResumeError(f"run {str(run_dir)!r} has no checkpoint to resume from ({latest} is missing)")
+    device = resolve_device(config.device)
+    checkpoint = load_checkpoint(latest, map_location=device)
+    torch.set_num_threads(config.torch_threads)
+    plan = Plan.from_dict(checkpoint.plan)
+    encoder = build_encoder(checkpoint.encoder_name, checkpoint.encoder_state)
+    backend = backend_factory(config, encoder)
+    trainer = CurriculumTrainer(config, plan, backend, encoder, Vocabulary.from_dict(checkpoint.vocabulary), run_dir,
+                                progress_callback, show_progress)
+    trainer.restore(checkpoint)
+    LOG.info("resuming %s after episode %d", run_dir, trainer.progress.episodes)
+    return _run(trainer, backend, started)

@@ -1,0 +1,149 @@
+"""Gymnasium environment ``ICLKitchen-v0``: one curriculum stage of an instruction in a kitchen.
+
+Observation: ``{"image": uint8 H x W x 3, "instruction": int64 (max_tokens,)}`` (the stage's
+text as vocabulary ids); actions: ``Discrete(stage plan's n_actions)`` with the fixed ids of
+:class:`icl_sim_node.core.world.Action`. A thin wrapper of :class:`TaskEpisode`, so it draws the
+episodes the trainer and the sim node draw. Registered on import of this module.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from icl_instruction_node.core.catalogue import PICKABLE
+from icl_instruction_node.core.parser import PAPER_INSTRUCTION, parse_instruction
+from icl_instruction_node.core.plan import Plan
+from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
+
+from icl_sim_node.core.episode import StartSampler, TaskEpisode, check_start_set
+from icl_sim_node.core.oracle import Oracle
+from icl_sim_node.core.rewards import RewardConfig
+from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, check_action
+
+ENV_ID = "ICLKitchen-v0"
+
+
+class ICLKitchenEnv(gymnasium.Env):
+    """The kitchen world, a plan's curriculum stage, its verifier and reward, as a gymnasium env.
+
+    ``stage`` is 1-based (stage k = the plan's first k subtasks; default: the whole plan).
+    With ``targets``, every reset replaces the plan's first-named object by one drawn from them.
+    Episodes start by :class:`TaskEpisode`'s start rule in ``start_set`` ("train", "heldout" or
+    "all" of the layout's seeded split). ``reset(options=...)`` accepts ``"start_pose"``
+    (:class:`Pose` or ``(x, y, heading)``) and ``"target"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        layout: str = "kitchen",
+        instruction: str | Plan = PAPER_INSTRUCTION,
+        stage: int | None = None,
+        targets: Sequence[str] | None = None,
+        image_size: int = 128,
+        max_steps: int = 200,
+        reward: RewardConfig | None = None,
+        vocabulary: Vocabulary | None = None,
+        max_tokens: int = 16,
+        render_mode: str | None = "rgb_array",
+        render_cache_size: int = 1024,
+        start_set: str = "train",
+    ) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r} is not supported; supported: 'rgb_array'")
+        self.render_mode = render_mode
+        self.start_set = check_start_set(start_set)
+        self.world = KitchenWorld(WorldConfig(layout=layout, image_size=image_size, render_cache_size=render_cache_size))
+        self.episode = TaskEpisode(self.world, reward, StartSampler(self.world), max_steps)
+        full_plan = parse_instruction(instruction) if isinstance(instruction, str) else instruction
+        stage = full_plan.n_stages if stage is None else stage
+        if isinstance(stage, bool) or not isinstance(stage, int) or not 1 <= stage <= full_plan.n_stages:
+            raise ValueError(f"stage {stage!r} is not allowed; allowed: 1..{full_plan.n_stages}")
+        self.stage = stage
+        self.stage_plan = full_plan.stage(stage - 1)
+        self.targets = tuple(self._check_target(t) for t in targets) if targets else ()
+        self.max_tokens = max_tokens
+        texts = [self.stage_plan.model_text] + [self.stage_plan.retarget(t).model_text for t in self.targets]
+        self.vocabulary = vocabulary or build_vocabulary(texts)
+        self.n_actions = self.stage_plan.n_actions
+        size = self.world.config.image_size
+        self.observation_space = spaces.Dict({
+            "image": spaces.Box(0, 255, (size, size, 3), np.uint8),
+            "instruction": spaces.Box(0, len(self.vocabulary) - 1, (max_tokens,), np.int64),
+        })
+        self.action_space = spaces.Discrete(self.n_actions)
+        self.plan = self.stage_plan
+
+    def _check_target(self, target: str) -> str:
+        if target not in PICKABLE:
+            raise ValueError(f"target {target!r} is not pickable; allowed: {', '.join(PICKABLE)}")
+        return self.world.check_object(target)
+
+    @property
+    def max_steps(self) -> int | None:
+        """The step limit of an episode."""
+        return self.episode.max_steps
+
+    def oracle(self, plan: Plan | None = None) -> Oracle:
+        """The oracle of ``plan`` (default: this episode's), built once per plan."""
+        return self.episode.sampler.oracle(plan or self.plan)
+
+    def start_poses(self, plan: Plan | None = None) -> list[Pose]:
+        """Poses an episode of ``plan`` may start from (the start rule in this env's start set)."""
+        return self.episode.sampler.starts(plan or self.plan, self.start_set)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start an episode; the same ``seed`` gives the same target and start pose."""
+        super().reset(seed=seed)
+        options = options or {}
+        target = options.get("target")
+        if target is None and self.targets:
+            target = self.targets[int(self.np_random.integers(len(self.targets)))]
+        self.plan = self.stage_plan.retarget(self._check_target(target)) if target else self.stage_plan
+        self.episode.reset(self.plan, self.np_random, self.start_set, options.get("start_pose"))
+        return self._observation(), self._info([])
+
+    def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """One action of the stage's action space."""
+        action = check_action(action, self.n_actions)
+        if self.episode.plan is None or self.episode.over:
+            raise RuntimeError("call reset() before step() (the episode has not started or is over)")
+        step = self.episode.step(action)
+        assert step.event is not None
+        info = self._info(list(step.events))
+        info.update(outcome=step.outcome.to_dict(), task=step.event.to_dict(), is_success=step.event.success)
+        return self._observation(), float(step.reward), step.terminated, step.truncated, info
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        return {"image": self.render(), "instruction": self.vocabulary.encode(self.plan.model_text, self.max_tokens)}
+
+    def _info(self, events: list[str]) -> dict[str, Any]:
+        return {
+            "state_key": self.world.state_key(self.episode.state),
+            "ground_truth": self.world.ground_truth(self.episode.state),
+            "subtask_index": self.episode.subtask_index,
+            "shortest_path_length": self.episode.shortest,
+            "plan": self.plan.to_dict(),
+            "events": events,
+            "steps": self.episode.steps,
+        }
+
+    def oracle_actions(self) -> list[int] | None:
+        """A shortest action sequence finishing this episode from where it stands, or None."""
+        return self.episode.oracle_actions()
+
+    def render(self) -> np.ndarray:
+        """The current camera frame (RGB uint8 H x W x 3)."""
+        return np.array(self.world.render_state(self.episode.state))
+
+    def close(self) -> None:
+        """Release PyBullet."""
+        self.world.close()
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="icl_sim_node.core.env:ICLKitchenEnv")

@@ -1,0 +1,194 @@
+"""The PyBullet side of the world: builds a layout's bodies and renders camera frames.
+
+PyBullet (DIRECT, ER_TINY_RENDERER) is used only to draw; the grid pose is the truth and no
+physics runs. Bodies are visual-only multibodies; the segmentation mask is mapped from body
+ids to the catalogue's segmentation ids of :mod:`icl_sim_node.core.objects`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+import pybullet
+
+from icl_sim_node.core.layouts import Layout, Rect
+from icl_sim_node.core.objects import (
+    BACKGROUND_SEG_ID, CELL_SIZE, FLOOR_RGBA, ROBOT_RGBA, SEG_IDS, WALL_HEIGHT, WALL_RGBA,
+    Part, furniture_parts, item_parts,
+)
+
+#: Camera height above the floor (metres), downward pitch and vertical field of view (degrees).
+CAMERA_HEIGHT = 0.9
+CAMERA_PITCH_DEG = -20.0
+FOV_DEG = 75.0
+NEAR, FAR = 0.05, 12.0
+LIGHT_DIRECTION = (0.4, 0.3, 1.0)
+#: Where hidden bodies (the held object's spot in the room) are moved: far below the floor.
+HIDDEN = (0.0, 0.0, -50.0)
+#: Where the held object is shown in the camera frame: metres ahead, and angle below the axis.
+HELD_DISTANCE, HELD_ANGLE_DEG = 0.42, 20.0
+
+Position = tuple[float, float, float]
+
+_GEOMETRY = {"box": pybullet.GEOM_BOX, "cylinder": pybullet.GEOM_CYLINDER, "sphere": pybullet.GEOM_SPHERE}
+
+
+def cell_centre(cell: tuple[int, int]) -> tuple[float, float]:
+    """Metric (x, y) of a grid cell's centre."""
+    return (cell[0] + 0.5) * CELL_SIZE, (cell[1] + 0.5) * CELL_SIZE
+
+
+def rect_bounds(rect: Rect) -> tuple[float, float, float, float]:
+    """Metric ``(xmin, ymin, xmax, ymax)`` of a block of cells."""
+    x0, y0, x1, y1 = rect
+    return x0 * CELL_SIZE, y0 * CELL_SIZE, (x1 + 1) * CELL_SIZE, (y1 + 1) * CELL_SIZE
+
+
+def _visual_body(client: int, parts: tuple[Part, ...], position: Position) -> int:
+    shape = pybullet.createVisualShapeArray(
+        shapeTypes=[_GEOMETRY[p.geometry] for p in parts],
+        halfExtents=[list(p.size) if p.geometry == "box" else [0, 0, 0] for p in parts],
+        radii=[p.size[0] if p.geometry != "box" else 0 for p in parts],
+        lengths=[p.size[1] if p.geometry == "cylinder" else 0 for p in parts],
+        visualFramePositions=[list(p.offset) for p in parts],
+        rgbaColors=[list(p.rgba) for p in parts],
+        physicsClientId=client,
+    )
+    return pybullet.createMultiBody(baseVisualShapeIndex=shape, basePosition=list(position), physicsClientId=client)
+
+
+def _box(rgba: tuple[float, ...], bounds: tuple[float, float, float, float], z0: float, z1: float) -> tuple[Part, ...]:
+    xmin, ymin, xmax, ymax = bounds
+    return (Part("box", ((xmax - xmin) / 2, (ymax - ymin) / 2, (z1 - z0) / 2), (0, 0, (z0 + z1) / 2), rgba),)
+
+
+def camera_matrices(x: float, y: float, heading: int) -> tuple[list[float], list[float]]:
+    """View and projection matrices of the robot camera at metric (x, y) facing ``heading``."""
+    yaw = heading * math.pi / 2
+    pitch = math.radians(CAMERA_PITCH_DEG)
+    eye = [x, y, CAMERA_HEIGHT]
+    target = [x + math.cos(yaw) * math.cos(pitch), y + math.sin(yaw) * math.cos(pitch), CAMERA_HEIGHT + math.sin(pitch)]
+    view = pybullet.computeViewMatrix(eye, target, [0, 0, 1])
+    projection = pybullet.computeProjectionMatrixFOV(FOV_DEG, 1.0, NEAR, FAR)
+    return view, projection
+
+
+def _capture(client: int, size: int, view: list[float], projection: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    _, _, rgba, _, seg = pybullet.getCameraImage(
+        size, size, view, projection, renderer=pybullet.ER_TINY_RENDERER, shadow=0,
+        lightDirection=list(LIGHT_DIRECTION), physicsClientId=client,
+    )
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3]
+    return np.ascontiguousarray(rgb), np.asarray(seg, dtype=np.int64).reshape(size, size)
+
+
+class HeldSprites:
+    """Pictures of each item as held in front of the camera, drawn over the frame (cached).
+
+    Rendered once per (item, size) in a PyBullet client of their own, so that the held object is
+    never hidden by furniture the robot stands next to.
+    """
+
+    def __init__(self) -> None:
+        self._client: int | None = None
+        self._bodies: dict[str, int] = {}
+        self._sprites: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def get(self, item: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(rgb, mask)`` of ``item`` held, at ``size`` x ``size``."""
+        key = (item, size)
+        if key not in self._sprites:
+            if self._client is None:
+                self._client = pybullet.connect(pybullet.DIRECT)
+            if item not in self._bodies:
+                self._bodies[item] = _visual_body(self._client, item_parts(item), self._held_position())
+            for name, body in self._bodies.items():
+                position = self._held_position() if name == item else HIDDEN
+                pybullet.resetBasePositionAndOrientation(body, position, (0, 0, 0, 1), physicsClientId=self._client)
+            rgb, seg = _capture(self._client, size, *camera_matrices(0.0, 0.0, 0))
+            self._sprites[key] = (rgb, seg == self._bodies[item])
+        return self._sprites[key]
+
+    @staticmethod
+    def _held_position() -> Position:
+        """Base of a held item: ``HELD_DISTANCE`` ahead, ``HELD_ANGLE_DEG`` below the camera axis."""
+        drop = HELD_DISTANCE * math.tan(math.radians(HELD_ANGLE_DEG - CAMERA_PITCH_DEG))
+        return HELD_DISTANCE, 0.0, CAMERA_HEIGHT - drop - 0.06
+
+    def close(self) -> None:
+        """Disconnect the sprite client."""
+        if self._client is not None:
+            pybullet.disconnect(self._client)
+            self._client = None
+
+
+class Scene:
+    """A layout built in its own PyBullet DIRECT client."""
+
+    def __init__(self, layout: Layout, item_positions: Mapping[str, Position]) -> None:
+        self.layout = layout
+        self.client = pybullet.connect(pybullet.DIRECT)
+        self._item_bodies: dict[str, int] = {}
+        self._item_at: dict[str, Position] = {}
+        seg_of_body: dict[int, int] = {}
+        self._build_room()
+        for name, rects in layout.furniture.items():
+            facing = layout.fridge_facing if name == "fridge" else 0
+            for rect in rects:
+                xmin, ymin, xmax, ymax = rect_bounds(rect)
+                parts = furniture_parts(name, (xmax - xmin) / 2, (ymax - ymin) / 2, facing)
+                seg_of_body[_visual_body(self.client, parts, ((xmin + xmax) / 2, (ymin + ymax) / 2, 0.0))] = SEG_IDS[name]
+        for name, position in item_positions.items():
+            body = _visual_body(self.client, item_parts(name), position)
+            self._item_bodies[name], self._item_at[name] = body, position
+            seg_of_body[body] = SEG_IDS[name]
+        self._robot = _visual_body(self.client, (
+            Part("cylinder", (0.1, 0.6), (0, 0, 0.3), ROBOT_RGBA),
+            Part("box", (0.04, 0.05, 0.04), (-0.07, 0, CAMERA_HEIGHT), ROBOT_RGBA),
+        ), (0.0, 0.0, 0.0))
+        count = pybullet.getNumBodies(physicsClientId=self.client)
+        self._seg_lookup = np.full(count + 1, BACKGROUND_SEG_ID, dtype=np.uint8)
+        for body, seg_id in seg_of_body.items():
+            self._seg_lookup[body + 1] = seg_id
+        self._sprites = HeldSprites()
+
+    def _build_room(self) -> None:
+        layout = self.layout
+        floor = rect_bounds((0, 0, layout.width - 1, layout.height - 1))
+        _visual_body(self.client, _box(FLOOR_RGBA, floor, -0.02, 0.0), ((floor[0] + floor[2]) / 2, (floor[1] + floor[3]) / 2, 0))
+        for rect in layout.walls:
+            side = ("north" if rect[3] == layout.height - 1 else "south" if rect[1] == 0
+                    else "west" if rect[0] == 0 else "east" if rect[2] == layout.width - 1 else "inner")
+            bounds = rect_bounds(rect)
+            centre = ((bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, 0.0)
+            _visual_body(self.client, _box(WALL_RGBA[side], bounds, 0.0, WALL_HEIGHT), centre)
+
+    def render(self, x: float, y: float, heading: int, items: Mapping[str, Position | None], size: int,
+               held: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(rgb uint8 HxWx3, seg uint8 HxW)`` from the robot camera at metric (x, y, heading).
+
+        ``items`` gives each item's position (None = not in the room, e.g. while held); ``held``,
+        if given, is drawn in the lower part of the frame, over everything.
+        """
+        pybullet.resetBasePositionAndOrientation(self._robot, (x, y, 0.0), pybullet.getQuaternionFromEuler(
+            (0, 0, heading * math.pi / 2)), physicsClientId=self.client)
+        for name, position in items.items():
+            target = HIDDEN if position is None else position
+            if self._item_at[name] != target:
+                pybullet.resetBasePositionAndOrientation(self._item_bodies[name], target, (0, 0, 0, 1), physicsClientId=self.client)
+                self._item_at[name] = target
+        rgb, raw = _capture(self.client, size, *camera_matrices(x, y, heading))
+        seg = self._seg_lookup[raw + 1]
+        if held is not None:
+            sprite, mask = self._sprites.get(held, size)
+            rgb[mask] = sprite[mask]
+            seg[mask] = SEG_IDS[held]
+        return rgb, seg
+
+    def close(self) -> None:
+        """Disconnect the PyBullet clients."""
+        if self.client >= 0:
+            pybullet.disconnect(self.client)
+            self.client = -1
+        self._sprites.close()

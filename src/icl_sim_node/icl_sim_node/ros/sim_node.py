@@ -1,0 +1,175 @@
+"""The ``icl_sim`` node (``ros2 run icl_sim_node sim_node``, ``icl sim``): the kitchen world on ROS.
+
+Publishes ``/camera/image_raw`` (rgb8), ``/odom`` and ``/sim/state`` (JSON, see
+:mod:`icl_sim_node.core.sim_session`) once at start, after every primitive and after every reset
+(a plan only gives a ``/sim/state`` document); they are latched (transient-local, depth 1), so a node that starts later still gets the current
+frame. Subscribes ``/cmd_vel`` (discrete mode: one Twist = one primitive; continuous mode:
+velocity integrated at ``control_rate_hz``) and ``/instruction/stages`` (the plan whose task
+events ``/sim/state`` reports). Serves ``/gripper`` (SetBool: true picks up, false places) and
+``/sim/reset`` (Trigger). Bad input is logged (throttled) and ignored; it never stops the node.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Sequence
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
+
+from icl_common.core.log_text import clip
+from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, SERVICE_QOS, declare_config, run_node, warn_if_domain_open
+from icl_sim_node.core.sim_config import SimNodeConfig
+from icl_sim_node.core.sim_session import WHOLE_PLAN, SimSession
+from icl_sim_node.core.sim_state import SimState
+from icl_sim_node.core.twist_motion import TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
+from icl_sim_node.core.world import KitchenWorld, WorldConfig
+
+CAMERA_FRAME, ODOM_FRAME, BASE_FRAME = "camera", "odom", "base_link"
+#: Seconds between two log lines of the same kind of bad input.
+LOG_THROTTLE_S = 1.0
+
+
+class SimNode(Node):
+    """Turns ROS messages into :class:`SimSession` calls and publishes what comes back."""
+
+    def __init__(self, context: Context | None = None) -> None:
+        super().__init__("icl_sim", context=context)
+        warn_if_domain_open(self)
+        self.config = declare_config(self, SimNodeConfig)
+        world = KitchenWorld(WorldConfig(layout=self.config.layout, image_size=self.config.image_size, seed=self.config.seed))
+        self.session = SimSession(world, self.config.reward, self.config.start_set, self.config.seed)
+        self._last_stamp_ns = 0
+        self._seed_in_use = self.config.seed
+        self._image_pub = self.create_publisher(Image, self.config.camera_topic, LATCHED_QOS)
+        self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, LATCHED_QOS)
+        self._state_pub = self.create_publisher(String, self.config.state_topic, LATCHED_QOS)
+        self.create_subscription(Twist, self.config.cmd_vel_topic, self._on_cmd_vel, COMMAND_QOS)
+        self.create_subscription(String, self.config.stages_topic, self._on_plan, LATCHED_QOS)
+        self.create_service(SetBool, self.config.gripper_service, self._on_gripper, qos_profile=SERVICE_QOS)
+        self.create_service(Trigger, self.config.reset_service, self._on_reset, qos_profile=SERVICE_QOS)
+        self._integrator = TwistIntegrator(command_timeout_s=self.config.command_timeout_s)
+        if self.config.motion_mode == "continuous":
+            self._last_tick = time.monotonic()
+            self.create_timer(1.0 / self.config.control_rate_hz, self._on_control_tick)
+        stamp = self._next_stamp()
+        self._publish(self.session.reset(stage=self.config.task_stage, stamp=stamp), stamp)
+
+    # --- inputs --------------------------------------------------------------------------
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        linear = (msg.linear.x, msg.linear.y, msg.linear.z)
+        angular = (msg.angular.x, msg.angular.y, msg.angular.z)
+        check = check_twist(linear, angular, self.config)
+        if check.rejected:
+            self.get_logger().warning(check.rejected, throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        if check.clamped:
+            self.get_logger().warning(
+                f"Twist clamped to linear.x={check.linear_x}, angular.z={check.angular_z} "
+                f"(limits {self.config.max_linear_speed} m/s, {self.config.max_angular_speed} rad/s)",
+                throttle_duration_sec=LOG_THROTTLE_S,
+            )
+        if self.config.motion_mode == "continuous":
+            self._integrator.command(check.linear_x, check.angular_z, time.monotonic())
+            return
+        action = discrete_primitive(check.linear_x, check.angular_z)
+        if action is not None:
+            self._act(action)
+
+    def _on_control_tick(self) -> None:
+        now = time.monotonic()
+        for action in self._integrator.advance(now - self._last_tick, now):
+            self._act(action)
+        self._last_tick = now
+
+    def _on_plan(self, msg: String) -> None:
+        stamp = self._next_stamp()
+        document = self.session.set_plan(msg.data, stamp)
+        if document.error:
+            self.get_logger().error(f"plan on {self.config.stages_topic} rejected: {clip(document.error)}",
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+        elif document.task is not None:
+            self.get_logger().info(f"task: '{clip(document.task.plan.model_text)}'")
+        if document.has_frame:  # the plan restarted an episode that had not moved yet
+            self._publish(document, stamp)
+        else:
+            self._state_pub.publish(String(data=document.to_json()))
+
+    def _on_gripper(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        stamp = self._next_stamp()
+        response.success, response.message, document = self.session.gripper(bool(request.data), stamp)
+        self._publish(document, stamp)
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        seed = self.get_parameter("seed").value
+        stage = self.get_parameter("task_stage").value
+        if stage < WHOLE_PLAN:  # parameters keep their declared int type; the range is ours to check
+            response.success = False
+            response.message = f"bad parameter task_stage={stage!r}; allowed: -1 (whole plan) or a stage index >= 0"
+            return response
+        new_seed = seed if seed != self._seed_in_use else None  # same seed: the episode sequence goes on
+        self._seed_in_use = seed
+        stamp = self._next_stamp()
+        document = self.session.reset(seed=new_seed, stage=stage, stamp=stamp)
+        self._publish(document, stamp)
+        response.success = True
+        response.message = f"episode {document.episode} started at {document.ground_truth['pose']}" + (
+            f"; task error: {document.error}" if document.error else ""
+        )
+        return response
+
+    # --- outputs -------------------------------------------------------------------------
+    def _act(self, action: int) -> None:
+        stamp = self._next_stamp()
+        _, document = self.session.act(action, stamp)
+        self._publish(document, stamp)
+
+    def _next_stamp(self) -> tuple[int, int]:
+        """A header stamp from the node's clock, later than every one before (frames pair by stamp)."""
+        self._last_stamp_ns = max(self.get_clock().now().nanoseconds, self._last_stamp_ns + 1)
+        return divmod(self._last_stamp_ns, 1_000_000_000)
+
+    def _publish(self, document: SimState, stamp: tuple[int, int]) -> None:
+        """The frame of ``document``'s state (stamped ``stamp``), the odometry, then the document."""
+        image = self.session.world.render()
+        frame = Image()
+        frame.header.stamp.sec, frame.header.stamp.nanosec = stamp
+        frame.header.frame_id = CAMERA_FRAME
+        frame.height, frame.width = int(image.shape[0]), int(image.shape[1])
+        frame.encoding = "rgb8"
+        frame.step = frame.width * 3
+        frame.data = image.tobytes()
+        self._image_pub.publish(frame)
+        self._odom_pub.publish(self._odometry(document.ground_truth["pose"], frame.header.stamp))
+        self._state_pub.publish(String(data=document.to_json()))
+
+    @staticmethod
+    def _odometry(pose: dict[str, int], stamp: Any) -> Odometry:
+        x, y, yaw = planar_pose(pose["x"], pose["y"], pose["heading"])
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = ODOM_FRAME
+        odom.child_frame_id = BASE_FRAME
+        odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
+        q = odom.pose.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_quaternion(yaw)
+        return odom
+
+    def on_shutdown(self) -> None:
+        """Release the PyBullet client."""
+        self.session.world.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the sim node until SIGINT/SIGTERM; a bad parameter exits with status 2 and says which."""
+    return run_node(SimNode, "sim_node", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

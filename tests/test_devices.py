@@ -1,0 +1,75 @@
+"""``--device auto|cpu|cuda``: resolution, the clear error without a GPU (trainer, evaluate, policy),
+and device-independent checkpoints."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from icl_policy_node.core.checkpoint import load_checkpoint, on_cpu, save_checkpoint
+from icl_policy_node.core.devices import DeviceError, available_devices, resolve_device
+from icl_policy_node.core.policy import Policy
+from icl_policy_node.core.train_config import ConfigError, TrainConfig
+from icl_policy_node.training import evaluate as evaluate_module
+from icl_policy_node.training import train_cli
+from test_checkpoint import make_checkpoint
+
+
+@pytest.fixture
+def no_gpu(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Behave as on a machine without a GPU, whatever this one has."""
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 0)
+
+
+def test_auto_is_the_cpu_without_a_gpu(no_gpu: None) -> None:
+    assert resolve_device("auto") == torch.device("cpu")
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert available_devices() == ["cpu"]
+
+
+def test_cuda_without_a_gpu_names_the_devices_available(no_gpu: None) -> None:
+    for name in ("cuda", "cuda:0"):
+        with pytest.raises(DeviceError, match=f"device '{name}' is not available .*; available: auto, cpu$"):
+            resolve_device(name)
+    with pytest.raises(DeviceError, match="unknown device 'tpu'"):
+        resolve_device("tpu")
+    with pytest.raises(ConfigError, match="unsupported device 'gpu'; supported: auto, cpu, cuda"):
+        TrainConfig(device="gpu")
+
+
+def test_train_cli_with_cuda_and_no_gpu_is_exit_2_and_starts_nothing(
+        no_gpu: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert train_cli.main(["--device", "cuda", "--runs-dir", str(tmp_path), "--no-progress"]) == 2
+    assert "device 'cuda' is not available" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_evaluate_and_policy_with_cuda_and_no_gpu(no_gpu: None, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    path = save_checkpoint(tmp_path / "model.pt", make_checkpoint(n_actions=4, stage=1))
+    assert evaluate_module.main([str(path), "--device", "cuda", "--episodes", "1"]) == 2
+    assert "available: auto, cpu" in capsys.readouterr().err
+    with pytest.raises(DeviceError, match="available: auto, cpu"):
+        Policy.from_checkpoint(path, "cuda")
+    assert Policy.from_checkpoint(path, "cpu").device == torch.device("cpu")
+
+
+def test_checkpoints_hold_cpu_tensors_and_load_with_map_location(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    nested = {"a": torch.ones(2), "b": [torch.zeros(1), (torch.ones(1), 3)], "c": "text"}
+    moved = on_cpu(nested)
+    assert moved["b"][1][1] == 3 and moved["c"] == "text" and moved["a"].device.type == "cpu"
+    path = save_checkpoint(tmp_path / "model.pt", make_checkpoint(n_actions=4, stage=1))
+    seen: list[object] = []
+    real_load = torch.load
+
+    def spy(*args: object, **kwargs: object) -> object:
+        seen.append(kwargs.get("map_location"))
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(torch, "load", spy)
+    loaded = load_checkpoint(path, map_location=torch.device("cpu"))
+    assert seen == [torch.device("cpu")]
+    assert all(value.device.type == "cpu" for value in loaded.model_state.values())
