@@ -24,9 +24,9 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from icl_instruction_node.core.catalogue import ALL_OBJECTS
-from icl_instruction_node.core.parser import MAX_LENGTH, PAPER_INSTRUCTION
-from icl_instruction_node.core.plan import MAX_JSON_LENGTH, SUBTASK_TYPES, Plan
-from icl_sim_node.core.sim_state import SimState
+from icl_instruction_node.core.parser import MAX_LENGTH, PAPER_INSTRUCTION, PAPER_PLAN
+from icl_instruction_node.core.plan import SUBTASK_TYPES, Plan
+from icl_sim_node.core.sim_state import SimState, TaskStatus
 from ros_harness import capture_publishers, node_in_process
 
 #: Inputs that broke nodes before (OverflowError, RecursionError, a 1 MB plan, int()'s digit limit).
@@ -44,10 +44,6 @@ HOSTILE_TEXTS = (
     "\x00\u202e\uffff\U0001f35e" * 1_000,
     "",
 )
-#: The paper's plan, as the instruction node publishes it.
-PAPER_PLAN_TEXT = json.dumps({"text": PAPER_INSTRUCTION, "subtasks": [
-    {"verb": "find", "object": "bread"}, {"verb": "pick", "object": "bread"}, {"verb": "goto", "object": "fridge"},
-    {"verb": "place", "object": "bread", "receptacle": "fridge", "relation": "in"}]})
 NUMBERS = st.one_of(st.integers(), st.integers(min_value=-(10**400), max_value=10**400), st.floats(),
                     st.sampled_from([float("nan"), float("inf"), float("-inf"), 1e308, -1e308, 2**63, 2**64]))
 JSON_VALUES = st.recursive(st.none() | st.booleans() | NUMBERS | st.text(max_size=40),
@@ -57,14 +53,16 @@ JSON_VALUES = st.recursive(st.none() | st.booleans() | NUMBERS | st.text(max_siz
 SUBTASKS = st.fixed_dictionaries(
     {"verb": st.sampled_from(sorted(SUBTASK_TYPES)) | JSON_VALUES,
      "object": st.sampled_from(ALL_OBJECTS) | JSON_VALUES},
-    optional={"receptacle": st.sampled_from(ALL_OBJECTS) | JSON_VALUES, "relation": st.sampled_from(["in", "on"]) | JSON_VALUES})
+    optional={"receptacle": st.sampled_from(ALL_OBJECTS) | JSON_VALUES,
+              "relation": st.sampled_from(["in", "on"]) | JSON_VALUES})
 REWARDS = st.fixed_dictionaries({}, optional={"step_penalty": NUMBERS, "stage_rewards": st.lists(NUMBERS, max_size=5),
                                               "scaling": st.sampled_from(["norm", "div10"]) | JSON_VALUES})
 PLANS = st.fixed_dictionaries({"text": st.text(max_size=60) | JSON_VALUES,
                                "subtasks": st.lists(SUBTASKS, min_size=1, max_size=20) | JSON_VALUES},
                               optional={"stages": JSON_VALUES, "reward": REWARDS | JSON_VALUES})
 TASKS = st.fixed_dictionaries({"plan": PLANS | JSON_VALUES},
-                              optional={"stage": NUMBERS, "subtask_index": NUMBERS, "completed": st.lists(NUMBERS) | JSON_VALUES,
+                              optional={"stage": NUMBERS, "subtask_index": NUMBERS,
+                                        "completed": st.lists(NUMBERS) | JSON_VALUES,
                                         "success": JSON_VALUES, "failed": JSON_VALUES, "reason": JSON_VALUES})
 STATES = st.fixed_dictionaries(
     {"step": NUMBERS | JSON_VALUES, "event": st.sampled_from(["reset", "action", "plan", "plan_error"]) | JSON_VALUES,
@@ -81,6 +79,8 @@ def json_texts(documents: st.SearchStrategy) -> st.SearchStrategy[str]:
                      st.sampled_from(HOSTILE_TEXTS), st.text())
 
 
+#: Longest refusal a node may publish: it names the reason and quotes only a little of the input.
+MAX_ERROR_LENGTH = 1_000
 #: Several thousand inputs per node in all, a few seconds each; no deadline (the machine is shared).
 SETTINGS = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                               HealthCheck.data_too_large])
@@ -134,18 +134,18 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
                 n_states, n_frames = len(states), len(frames)
                 feed(kind, value)
                 new = [SimState.from_json(message.data) for message in states[n_states:]]  # each one parses
+                previous, last[0] = last[0], (new[-1] if new else last[0])  # before any assertion can fail
                 assert len(new) == 1 or kind == "cmd_vel", f"one document per {kind}"
                 assert len(new) <= 1 or motion_mode == "continuous", "at most one primitive per Twist"
-                assert [d.step for d in new] == list(range(last[0].step + 1, last[0].step + 1 + len(new)))
-                assert all(before.episode <= after.episode for before, after in zip([last[0], *new], new))
+                assert [d.step for d in new] == list(range(previous.step + 1, previous.step + 1 + len(new)))
+                assert all(before.episode <= after.episode for before, after in zip([previous, *new], new))
                 stamps = [(f.header.stamp.sec, f.header.stamp.nanosec) for f in frames[n_frames:]]
                 assert stamps == [d.stamp for d in new if d.has_frame], "one frame per frame document"
                 if kind == "plan":
                     assert new[0].event in ("plan", "plan_error", "reset")
                     if new[0].event == "plan_error":
                         assert node.session.request is None and new[0].task is None
-                        assert 0 < len(new[0].error) < MAX_JSON_LENGTH
-                last[0] = new[-1] if new else last[0]
+                        assert 0 < len(new[0].error) < MAX_ERROR_LENGTH, "a refusal quotes little of the input"
                 assert node.session.step == last[0].step
 
         run()
@@ -155,7 +155,8 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
 CLAUSES = st.builds("{} the {}".format, st.sampled_from(["find", "take", "go to", "place", "pick", "bring it to"]),
                     st.sampled_from([*ALL_OBJECTS, "it", "unicorn"]))
 INSTRUCTIONS = st.one_of(st.text(), st.builds(", ".join, st.lists(CLAUSES, min_size=1, max_size=30)),
-                         st.sampled_from([*HOSTILE_TEXTS, PAPER_INSTRUCTION, "x" * (MAX_LENGTH + 1), "find the bread, " * 70_000]))
+                         st.sampled_from([*HOSTILE_TEXTS, PAPER_INSTRUCTION, "x" * (MAX_LENGTH + 1),
+                                          "find the bread, " * 70_000]))
 
 
 def test_instruction_node_answers_every_instruction_it_takes(ros_domain: int) -> None:
@@ -176,7 +177,7 @@ def test_instruction_node_answers_every_instruction_it_takes(ros_domain: int) ->
                 assert plan.text == text.strip() and len(text) <= MAX_LENGTH
             else:
                 error = json.loads(errors[-1].data)
-                assert error["text"] == text[:MAX_LENGTH] and 0 < len(error["error"]) < MAX_JSON_LENGTH
+                assert error["text"] == text[:MAX_LENGTH] and 0 < len(error["error"]) < MAX_ERROR_LENGTH
 
         run()
 
@@ -247,9 +248,6 @@ def frame(encoding: str, height: int, width: int, step: int, data: bytes, stamp:
 
 def paper_state(step: int, event: str, episode: int, stamp: int) -> str:
     """A well-formed ``/sim/state`` document whose task is the paper's plan (so the policy acts)."""
-    from icl_instruction_node.core.parser import PAPER_PLAN
-    from icl_sim_node.core.sim_state import TaskStatus
-
     return SimState(step=step, event=event, episode=episode, stamp=(stamp, 0),
                     task=TaskStatus(PAPER_PLAN, -1, 0)).to_json()
 
@@ -268,7 +266,7 @@ POLICY_INPUTS = st.one_of(
     st.tuples(st.just("state"), json_texts(STATES)),
     st.tuples(st.just("state"), st.builds(paper_state, st.integers(min_value=1, max_value=30),
                                           st.sampled_from(["reset", "action", "plan"]), st.integers(0, 2), STAMPS)),
-    st.tuples(st.just("plan"), json_texts(PLANS) | st.just(PAPER_PLAN_TEXT)),
+    st.tuples(st.just("plan"), json_texts(PLANS) | st.just(PAPER_PLAN.to_json())),
     st.tuples(st.just("image"), FRAMES),
     st.tuples(st.just("timer"), st.none()),
 )

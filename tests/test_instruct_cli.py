@@ -67,3 +67,31 @@ def test_bad_topic_name_is_a_usage_error(option: str, name: str, reason: str, ca
     assert exited.value.code == 2
     err = capsys.readouterr().err
     assert f"argument {option}: bad topic name {name!r}: topic name {reason}" in err and "Traceback" not in err
+
+
+def test_an_instruction_over_the_limit_is_refused_before_anything_is_sent(capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_bringup.ros.instruct import main
+    from icl_instruction_node.core.parser import MAX_LENGTH
+
+    with pytest.raises(SystemExit) as exited:
+        main(["find the bread, " * 100])
+    assert exited.value.code == 2
+    assert f"instruction too long: 1600 characters; the limit is {MAX_LENGTH}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("reply", ["[" * 100_000, "1" * 5_000, "{", '{"text": "find the bread", "error": "no"}'])
+def test_any_reply_on_the_error_topic_is_read_without_a_crash(ros_domain: int, monkeypatch: pytest.MonkeyPatch,
+                                                              reply: str) -> None:
+    from std_msgs.msg import String
+
+    from icl_bringup.ros.instruct import InstructClient, _parse_args
+
+    for name, value in ros_environment(ros_domain).items():
+        monkeypatch.setenv(name, value)
+    client = InstructClient(_parse_args(["find the bread"]))
+    try:
+        client._on_error(String(data=reply))
+        client._on_plan(String(data=reply))
+        assert client.reply.error == ("no" if reply.startswith('{"text"') else None) and client.reply.plan is None
+    finally:
+        client.close()

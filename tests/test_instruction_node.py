@@ -6,7 +6,7 @@ import json
 import pytest
 from std_msgs.msg import String
 
-from icl_instruction_node.core.parser import parse_instruction
+from icl_instruction_node.core.parser import MAX_LENGTH, parse_instruction
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS
 from ros_harness import NodeProcess, TestClient
 
@@ -57,8 +57,9 @@ def test_plan_is_latched_and_bad_input_gives_errors(ros_domain: int, ros_client:
 
         for text, message in BAD_INPUTS.items():
             topics.send(text)
-            ros_client.spin_until(lambda: any(e["text"] == text for e in topics.errors), TIMEOUT, f"error for {text!r}")
-            error = next(e for e in topics.errors if e["text"] == text)
+            echoed = text[:MAX_LENGTH]  # an error quotes at most MAX_LENGTH characters of the instruction
+            ros_client.spin_until(lambda: any(e["text"] == echoed for e in topics.errors), TIMEOUT, f"error for {text!r}")
+            error = next(e for e in topics.errors if e["text"] == echoed)
             assert message in error["error"]
             assert node.alive()
         assert len(topics.plans) == 1  # nothing on /instruction/stages for bad input

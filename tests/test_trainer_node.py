@@ -58,7 +58,9 @@ def test_ros_backend_trains_against_a_sim_node_from_the_latched_plan(ros_domain,
     assert episodes and all(d["backend"] == "ros" for d in documents)
     assert {"stage", "episode", "success_rate", "epsilon", "sps"} <= set(episodes[-1])
     metrics = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
-    assert len(metrics) == 1 + 4, "a header and two episodes per stage"
+    header, rows = metrics[0].split(","), [row.split(",") for row in metrics[1:]]
+    assert "check_episodes" in header and {row[header.index("stage")] for row in rows} == {"1", "2"}, \
+        "training episodes of both stages (the budget of 2 counts greedy-check episodes too)"
     sent = [TaskRequest.from_json(m.data) for m in requests]
     assert sent and {r.plan for r in sent} <= {plan.stage(0), plan} and all(r.reward == reward for r in sent)
     paid = [s for s in states_of(states) if s.event == "action" and s.task is not None and s.task.plan == plan]

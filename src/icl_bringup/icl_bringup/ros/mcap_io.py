@@ -68,7 +68,8 @@ def message_package_share(package: str) -> Path | None:
     ament resource index (``share/ament_index/resource_index/packages/<package>``) of a prefix of
     :func:`_interface_share_dirs` whose ``share/<package>/msg`` is a folder; else None."""
     for share in _interface_share_dirs():
-        if (share / "ament_index" / "resource_index" / "packages" / package).is_file() and (share / package / "msg").is_dir():
+        registered = (share / "ament_index" / "resource_index" / "packages" / package).is_file()
+        if registered and (share / package / "msg").is_dir():
             return share / package
     return None
 
@@ -83,12 +84,13 @@ def message_class(type_name: str) -> type:
     package, type_short = split_type_name(type_name)
     if message_package_share(package) is None:
         searched = ", ".join(str(share) for share in _interface_share_dirs())
-        raise ValueError(f"message type {type_name!r} refused: {package!r} is not an installed ROS message package "
-                         f"(no share/{package}/msg in the ament index under {searched}); nothing was imported")
+        raise ValueError(f"message type {type_name[:200]!r} refused: its package is not an installed ROS message "
+                         f"package (none with share/<package>/msg in the ament index under {searched}); "
+                         "nothing was imported")
     try:
         return getattr(importlib.import_module(f"{package}.msg"), type_short)
     except (ImportError, AttributeError) as error:
-        raise ValueError(f"message type {type_name!r} is not installed ({error})") from error
+        raise ValueError(f"message type {type_name[:200]!r} is not installed ({error})") from error
 
 
 @lru_cache(maxsize=None)

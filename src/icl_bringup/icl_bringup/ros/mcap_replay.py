@@ -106,7 +106,8 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
                         help="wait up to SECONDS until every topic has a subscriber before starting (default 0)")
     parser.add_argument("--raw", action="store_true",
-                        help="publish every message's bytes unchanged, also those that do not deserialize as their type")
+                        help="publish every message's bytes unchanged, also those that do not deserialize "
+                             "as their type")
     try:
         own_argv = without_ros_args(argv)
     except ValueError as error:

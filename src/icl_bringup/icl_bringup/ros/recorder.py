@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions, message_class
+from icl_common.core.log_text import clip
 from icl_common.ros.nodes import run_node, without_ros_args
 from icl_common.core.topics import DESIGN_TOPICS
 
@@ -77,7 +78,7 @@ class RecorderNode(Node):
             durability = "transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
             self.writer.add_topic(topic, type_name, durability)
         except (ValueError, FileNotFoundError) as error:
-            self.get_logger().error(f"cannot record {topic}: {error}")
+            self.get_logger().error(f"cannot record {topic}: {clip(str(error))}")
             self._recorded[topic] = None  # do not retry every period
             return
         self._recorded[topic] = self.create_subscription(

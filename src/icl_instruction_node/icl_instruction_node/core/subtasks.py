@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
+from icl_common.core.log_text import clip
 from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE, RECEPTACLES, place_relation
 
 #: DESIGN.md's motion ids (forward, left, right): every plan may use them.
@@ -28,6 +29,11 @@ PICK_UP_ACTION, PLACE_ACTION = 3, 4
 RELATIONS: tuple[str, ...] = ("in", "on")
 #: JSON fields besides ``verb`` and ``object``; a verb without them must leave them null.
 OPTIONAL_FIELDS: tuple[str, ...] = ("receptacle", "relation")
+
+
+def _quoted(value: Any) -> str:
+    """``value`` as an error message quotes it: abbreviated (reprlib), escaped, at most 80 characters."""
+    return clip(reprlib.repr(value), 80)
 
 
 class InstructionError(ValueError):
@@ -77,7 +83,7 @@ class Subtask(ABC):
 
     def __post_init__(self) -> None:
         if self.object not in self.allowed_objects:
-            raise InstructionError(f"unsupported object {reprlib.repr(self.object)} for {self.verb!r}; "
+            raise InstructionError(f"unsupported object {_quoted(self.object)} for {self.verb!r}; "
                                    f"supported: {', '.join(self.allowed_objects)}")
 
     @abstractmethod
@@ -114,7 +120,7 @@ class Subtask(ABC):
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-able form of DESIGN.md (null for the fields the verb has not)."""
-        return {"verb": self.verb, "object": self.object, **dict.fromkeys(OPTIONAL_FIELDS), **dataclasses.asdict(self)}
+        return {"verb": self.verb, **dict.fromkeys(OPTIONAL_FIELDS), **vars(self)}  # vars: the fields, fast
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> Subtask:
@@ -122,13 +128,14 @@ class Subtask(ABC):
         try:
             kind = SUBTASK_TYPES.get(data["verb"])
             if kind is None:
-                raise InstructionError(f"unsupported verb {reprlib.repr(data['verb'])}; supported: {', '.join(SUBTASK_TYPES)}")
+                raise InstructionError(f"unsupported verb {_quoted(data['verb'])}; "
+                                       f"supported: {', '.join(SUBTASK_TYPES)}")
             own = [field.name for field in dataclasses.fields(kind)]
             if any(data.get(name) is not None for name in OPTIONAL_FIELDS if name not in own):
                 raise InstructionError(f"verb {kind.verb!r} takes no receptacle or relation")
             return kind(data["object"], *(data.get(name) for name in own[1:]))
         except (KeyError, TypeError) as error:
-            raise InstructionError(f"malformed subtask {reprlib.repr(data)}: {error}") from None
+            raise InstructionError(f"malformed subtask {_quoted(data)}: {error}") from None
 
 
 @dataclass(frozen=True)
@@ -193,9 +200,11 @@ class Place(Subtask):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.receptacle not in RECEPTACLES:
-            raise InstructionError(f"unsupported receptacle {reprlib.repr(self.receptacle)}; supported: {', '.join(RECEPTACLES)}")
+            raise InstructionError(f"unsupported receptacle {_quoted(self.receptacle)}; "
+                                   f"supported: {', '.join(RECEPTACLES)}")
         if self.relation not in RELATIONS:
-            raise InstructionError(f"unsupported relation {reprlib.repr(self.relation)}; supported: {', '.join(RELATIONS)}")
+            raise InstructionError(f"unsupported relation {_quoted(self.relation)}; "
+                                   f"supported: {', '.join(RELATIONS)}")
 
     def verify(self, world: WorldView, state: StateView) -> bool:
         return state.receptacle_of(self.object) == self.receptacle

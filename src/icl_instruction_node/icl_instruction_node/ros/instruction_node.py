@@ -10,7 +10,8 @@ An instruction over ``MAX_LENGTH`` (1,000) characters is refused before it is pa
 echoes at most that many characters of the text. Instructions are read keep-all (EVENT_QOS), so
 none is dropped at this node's queue and every one taken is answered; those a sender's writer
 dropped before delivery DDS reports lost, and the node counts them and publishes
-``{"text": null, "error": <how many>, "dropped": <count so far>}`` on ``/instruction/error``.
+``{"text": null, "error": "N instructions were lost ...", "dropped": <count so far>}`` on
+``/instruction/error``.
 """
 from __future__ import annotations
 

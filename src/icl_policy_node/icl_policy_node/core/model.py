@@ -94,8 +94,9 @@ class MultimodalQNetwork(nn.Module):
 
 
 def unique_rows(tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``torch.unique(tokens, dim=0, return_inverse=True)`` up to the order of the unique rows, ~20x
-    faster: rows are hashed to one int64 each (exact: a hash collision falls back to ``unique(dim=0)``)."""
+    """``torch.unique(tokens, dim=0, return_inverse=True)`` up to the order of the unique rows, ~11x
+    faster (54 against 600 us for 512 rows): rows are hashed to one int64 each (exact: a hash
+    collision falls back to ``unique(dim=0)``)."""
     if tokens.shape[1] > len(_HASH_MULTIPLIERS):
         return torch.unique(tokens, dim=0, return_inverse=True)
     multipliers = _HASH_MULTIPLIERS[: tokens.shape[1]].to(tokens.device)

@@ -1,8 +1,9 @@
 """The trainer's one frozen configuration (its defaults are the ROS trainer node's parameters).
 
-Two presets: ``default`` (tuned so that the four-stage paper example trains on a 2-core CPU in
-well under half an hour) and ``paper`` (the paper's values: frozen ImageNet ResNet18 at 224 px,
-RMSProp at 1e-4, epsilon decaying over the whole stage, 12 000 episodes per stage).
+Two presets: ``default`` (tuned so that the four-stage paper example trains on one core of a
+2-core CPU in under 8 minutes, docs/learning.md "Speed and stability") and ``paper`` (the paper's
+values: frozen ImageNet ResNet18 at 224 px, RMSProp at 1e-4, epsilon decaying over the whole
+stage, 12 000 episodes per stage).
 """
 from __future__ import annotations
 

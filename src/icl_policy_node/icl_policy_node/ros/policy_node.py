@@ -8,7 +8,9 @@ and the sim has answered its previous action (one action in flight, see
 :mod:`icl_policy_node.core.policy_episode`), publishes ``/policy/status`` after
 every decision and stops at success, failure or ``max_steps`` (a zero Twist). The checkpoint is
 polled by mtime and reloaded when it changes; a missing or corrupt file is logged and waited for.
-Bad frames and documents are logged and skipped. Gripper calls are asynchronous; the executor never blocks.
+Bad frames and documents are logged and skipped. Gripper calls are asynchronous; the executor never blocks,
+and a call unanswered after ``answer_timeout`` is given up. One warning at start says when other
+hosts can reach the domain (docs/security.md).
 """
 from __future__ import annotations
 
@@ -127,8 +129,9 @@ class PolicyNode(Node):
     def _on_state(self, msg: String) -> None:
         try:
             state = SimState.from_json(msg.data)
-        except (SimStateError, OverflowError) as error:  # from_json lets int->float overflow out (a 400-digit reward)
-            self.get_logger().error(f"ignoring {self.config.state_topic}: {clip(str(error))}", throttle_duration_sec=2.0)
+        except SimStateError as error:
+            self.get_logger().error(f"ignoring {self.config.state_topic}: {clip(str(error))}",
+                                    throttle_duration_sec=2.0)
             return
         was_done, last_step = self.tracker.done, self.tracker.sim_step
         change = self.tracker.on_sim_state(state)

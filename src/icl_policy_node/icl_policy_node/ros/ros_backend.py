@@ -104,7 +104,7 @@ class RosBackend:
     def _on_state(self, msg: String) -> None:
         try:
             state = SimState.from_json(msg.data)
-        except (SimStateError, OverflowError) as error:  # from_json lets int->float overflow out (a 400-digit reward)
+        except SimStateError as error:
             self.node.get_logger().error(f"ignoring {self.config.state_topic}: {error}", throttle_duration_sec=2.0)
             return
         with self._changed:

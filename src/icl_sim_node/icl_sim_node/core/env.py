@@ -76,7 +76,13 @@ class ICLKitchenEnv(gymnasium.Env):
             "instruction": spaces.Box(0, len(self.vocabulary) - 1, (max_tokens,), np.int64),
         })
         self.action_space = spaces.Discrete(self.n_actions)
-        self.plan = self.stage_plan
+        self._use_plan(self.stage_plan)
+
+    def _use_plan(self, plan: Plan) -> None:
+        """Make ``plan`` this episode's (its JSON form and tokens are computed once)."""
+        self.plan = plan
+        self._plan_dict = plan.to_dict()
+        self._tokens = self.vocabulary.encode(plan.model_text, self.max_tokens)
 
     def _check_target(self, target: str) -> str:
         if target not in PICKABLE:
@@ -103,7 +109,7 @@ class ICLKitchenEnv(gymnasium.Env):
         target = options.get("target")
         if target is None and self.targets:
             target = self.targets[int(self.np_random.integers(len(self.targets)))]
-        self.plan = self.stage_plan.retarget(self._check_target(target)) if target else self.stage_plan
+        self._use_plan(self.stage_plan.retarget(self._check_target(target)) if target else self.stage_plan)
         self.episode.reset(self.plan, self.np_random, self.start_set, options.get("start_pose"))
         return self._observation(), self._info([])
 
@@ -119,7 +125,7 @@ class ICLKitchenEnv(gymnasium.Env):
         return self._observation(), float(step.reward), step.terminated, step.truncated, info
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return {"image": self.render(), "instruction": self.vocabulary.encode(self.plan.model_text, self.max_tokens)}
+        return {"image": self.render(), "instruction": self._tokens.copy()}
 
     def _info(self, events: list[str]) -> dict[str, Any]:
         return {
@@ -127,7 +133,8 @@ class ICLKitchenEnv(gymnasium.Env):
             "ground_truth": self.world.ground_truth(self.episode.state),
             "subtask_index": self.episode.subtask_index,
             "shortest_path_length": self.episode.shortest,
-            "plan": self.plan.to_dict(),
+            "plan": {**self._plan_dict, "subtasks": [dict(s) for s in self._plan_dict["subtasks"]],
+                     "stages": list(self._plan_dict["stages"])},  # a new object every call (gymnasium)
             "events": events,
             "steps": self.episode.steps,
         }

@@ -49,7 +49,8 @@ class RewardConfig:
             raise ValueError(f"reward step_penalty {self.step_penalty!r:.80} and stage_rewards "
                              f"{self.stage_rewards!r:.200} must be numbers in [-{MAX_REWARD:g}, {MAX_REWARD:g}]")
         if not self.stage_rewards or max(self.stage_rewards) < MIN_TOP_REWARD:
-            raise ValueError(f"stage_rewards {self.stage_rewards!r:.200} must hold a reward of at least {MIN_TOP_REWARD:g}")
+            raise ValueError(f"stage_rewards {self.stage_rewards!r:.200} must hold a reward of at least "
+                             f"{MIN_TOP_REWARD:g}")
 
     @property
     def divisor(self) -> float:
@@ -79,11 +80,11 @@ class RewardConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"unknown reward config keys {unknown}; known: {', '.join(sorted(known))}")
+            raise ValueError(f"unknown reward config keys {unknown!r:.200}; known: {', '.join(sorted(known))}")
         try:
             return cls(**data)
         except TypeError as error:
-            raise ValueError(f"bad reward config {data!r}: {error}") from None
+            raise ValueError(f"bad reward config {data!r:.200}: {error}") from None
 
 
 #: The paper's values with ``positive`` shaping (every subtask pays): the default training preset's.

@@ -14,14 +14,13 @@ completed, ``success`` / ``failed`` / ``reason`` / ``done`` and the subtask inde
 from __future__ import annotations
 
 import json
-import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 from icl_instruction_node.core.plan import InstructionError, Plan
 
-from icl_sim_node.core.rewards import RewardConfig
+from icl_sim_node.core.rewards import MAX_REWARD, RewardConfig
 
 #: What made the sim publish a document.
 SIM_EVENTS: tuple[str, ...] = ("reset", "action", "plan", "plan_error")
@@ -53,8 +52,10 @@ def _stamp(value: Any) -> Stamp:
 
 
 def _number(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SimStateError(f"/sim/state field {name!r} must be a finite number, got {value!r:.80}")
+    """A JSON number within the reward bound as a float; compared, never converted first, so a
+    400-digit int is refused (NaN fails every comparison)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not -MAX_REWARD <= value <= MAX_REWARD:
+        raise SimStateError(f"/sim/state field {name!r} must be a number in [-{MAX_REWARD:g}, {MAX_REWARD:g}], got {value!r:.80}")
     return float(value)
 
 

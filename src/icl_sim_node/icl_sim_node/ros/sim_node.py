@@ -6,7 +6,9 @@ Publishes ``/camera/image_raw`` (rgb8), ``/odom`` and ``/sim/state`` (JSON, see
 frame. Subscribes ``/cmd_vel`` (discrete mode: one Twist = one primitive; continuous mode:
 velocity integrated at ``control_rate_hz``) and ``/instruction/stages`` (the plan whose task
 events ``/sim/state`` reports). Serves ``/gripper`` (SetBool: true picks up, false places) and
-``/sim/reset`` (Trigger). Bad input is logged (throttled) and ignored; it never stops the node.
+``/sim/reset`` (Trigger), each with a queue of ``SERVICE_QUEUE_DEPTH`` requests. Bad input is
+logged (throttled, clipped) and ignored; it never stops the node. One warning at start says when
+other hosts can reach the domain (docs/security.md).
 """
 from __future__ import annotations
 
