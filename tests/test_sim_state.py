@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 
 from icl_instruction_node.core.parser import PAPER_PLAN
-from icl_instruction_node.core.plan import Find, Pick, Plan
+from icl_instruction_node.core.plan import Find, InstructionError, Pick, Plan
 from icl_sim_node.core.rewards import RewardConfig
 from icl_sim_node.core.sim_session import SimSession
 from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, TaskRequest, TaskStatus
@@ -104,6 +104,20 @@ def test_task_request_round_trips_with_and_without_reward() -> None:
 def test_a_bad_reward_in_a_task_request_is_a_sim_state_error(reward: Any) -> None:
     with pytest.raises(SimStateError, match="'reward'"):
         TaskRequest.from_json(json.dumps({**PLAN.to_dict(), "reward": reward}))
+
+
+@pytest.mark.parametrize(("text", "named"), [
+    (" " * 40_000 + PAPER_PLAN.to_json(), "plan JSON too long: 40"),  # the plan's bounds hold for a request
+    ("[" * 100_000, "plan JSON too long"),
+    ("[" * 20_000, "plan JSON is nested too deeply"),
+    ('{"text": "x", "subtasks": [], "reward": ' + "9" * 5000 + "}", "plan is not valid JSON"),
+    (None, "a plan must be JSON text, got NoneType"),
+])
+def test_a_task_request_is_refused_as_a_plan_would_be(text: Any, named: str) -> None:
+    with pytest.raises(InstructionError, match=named):
+        TaskRequest.from_json(text)
+    with pytest.raises(InstructionError, match=named):
+        Plan.from_json(text)
 
 
 def test_the_sim_pays_with_the_reward_config_of_the_request() -> None:

@@ -11,7 +11,6 @@ started is stopped on any exit (SIGINT/SIGTERM included).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import subprocess
@@ -27,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from icl_common.core import topics
+from icl_common.core import json_text, topics
 from icl_common.core.processes import ros_environment, stop_process
 from icl_common.ros.nodes import ContextNode
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION
@@ -146,8 +145,8 @@ class RunRecord:
 def _json_object(text: str) -> dict[str, Any]:
     """``text`` parsed as a JSON object; anything else gives ``{}`` (bad input never stops the demo)."""
     try:
-        value = json.loads(text)
-    except ValueError:
+        value = json_text.loads(text, "status")
+    except ValueError:  # bad JSON, huge ints, deep nesting
         return {}
     return value if isinstance(value, dict) else {}
 

@@ -8,7 +8,6 @@ stderr), 2 bad arguments, 3 no instruction node answered within ``--timeout`` se
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -19,6 +18,7 @@ from rclpy.exceptions import InvalidTopicNameException
 from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
 
+from icl_common.core import json_text
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, ContextNode
 from icl_instruction_node.core.parse_cli import add_output_options, format_plan
 from icl_instruction_node.core.parser import check_length
@@ -103,8 +103,8 @@ class InstructClient(ContextNode):
 
     def _on_error(self, message: String) -> None:
         try:
-            data = json.loads(message.data)
-        except (ValueError, RecursionError):  # anyone may publish there: bad JSON, huge ints, deep nesting
+            data = json_text.loads(message.data, "instruction error")
+        except ValueError:  # anyone may publish there: bad JSON, huge ints, deep nesting
             return
         if isinstance(data, dict) and data.get("text") == self.instruction:
             self.reply.error = str(data.get("error"))

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Sequence
 
+from icl_common.core import json_text
+
 from icl_instruction_node.core.subtasks import (  # re-exported: plans and subtasks are imported from here
     MOTION_ACTIONS,
     RELATIONS,
@@ -168,13 +170,14 @@ class Plan:
     def from_json(cls, text: str) -> Plan:
         """Parse a plan from JSON; JSON over :data:`MAX_JSON_LENGTH`, invalid JSON or fields raise
         :class:`InstructionError`."""
-        if not isinstance(text, str):
-            raise InstructionError(f"a plan must be JSON text, got {type(text).__name__}")
-        check_json_length(text)
-        try:
-            data = json.loads(text)
-        except ValueError as error:  # json.JSONDecodeError, or int()'s digit limit
-            raise InstructionError(f"plan is not valid JSON: {error}") from None
-        except RecursionError:
-            raise InstructionError("plan JSON is nested too deeply") from None
-        return cls.from_dict(data)
+        return cls.from_dict(plan_json_object(text))
+
+
+def plan_json_object(text: Any) -> Any:
+    """The parsed JSON of a plan message, its length checked first (:func:`check_json_length`);
+    every failure is an :class:`InstructionError`. Readers of messages that extend the plan JSON
+    (the sim's ``TaskRequest``) start here too, so the same bounds hold for them."""
+    if not isinstance(text, str):
+        raise InstructionError(f"a plan must be JSON text, got {type(text).__name__}")
+    check_json_length(text)
+    return json_text.loads(text, "plan", InstructionError)

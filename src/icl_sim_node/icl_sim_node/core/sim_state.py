@@ -18,7 +18,8 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from icl_instruction_node.core.plan import InstructionError, Plan
+from icl_common.core import json_text
+from icl_instruction_node.core.plan import InstructionError, Plan, plan_json_object
 
 from icl_sim_node.core.rewards import MAX_REWARD, RewardConfig
 
@@ -64,19 +65,6 @@ def _optional(data: dict[str, Any], name: str, kind: type) -> Any:
     if value is not None and not isinstance(value, kind):
         raise SimStateError(f"/sim/state field {name!r} must be a {kind.__name__} or null, got {type(value).__name__}")
     return value
-
-
-def loads_json(text: Any, what: str) -> Any:
-    """``json.loads`` whose every failure (bad JSON, an integer of more digits than Python converts,
-    deep nesting, not a str) is a :class:`SimStateError`."""
-    if not isinstance(text, str):
-        raise SimStateError(f"{what} must be JSON text, got {type(text).__name__}")
-    try:
-        return json.loads(text)
-    except ValueError as error:  # json.JSONDecodeError, or int()'s digit limit
-        raise SimStateError(f"{what} is not valid JSON: {error}") from None
-    except RecursionError:
-        raise SimStateError(f"{what} JSON is nested too deeply") from None
 
 
 @dataclass(frozen=True)
@@ -179,7 +167,7 @@ class SimState:
     @classmethod
     def from_json(cls, text: Any) -> "SimState":
         """Parse a ``/sim/state`` message; every failure is a :class:`SimStateError`."""
-        data = loads_json(text, "/sim/state")
+        data = json_text.loads(text, "/sim/state", SimStateError)
         try:
             return cls.from_dict(data)
         except RecursionError:
@@ -206,8 +194,9 @@ class TaskRequest:
 
     @classmethod
     def from_json(cls, text: Any) -> "TaskRequest":
-        """Parse a plan message; a bad plan or reward is an ``InstructionError`` or :class:`SimStateError`."""
-        data = loads_json(text, "plan")
+        """Parse a plan message (the plan's bounds, :func:`plan_json_object`, hold for it); a bad plan
+        or reward is an ``InstructionError`` or :class:`SimStateError`."""
+        data = plan_json_object(text)
         plan = Plan.from_dict(data)
         if "reward" not in data:
             return cls(plan)
