@@ -17,6 +17,8 @@ task is verified until a reset can start it.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from icl_instruction_node.core.plan import InstructionError, Plan, check_json_length
@@ -72,8 +74,7 @@ class SimSession:
         if step.event is not None:
             self._task = self._status(step.event)
         elif self._task is not None:  # the episode's task is over: nothing more is paid
-            self._task = TaskStatus(self._task.plan, self._task.stage, self._task.subtask_index,
-                                    success=self._task.success, failed=self._task.failed, reason=self._task.reason)
+            self._task = dataclasses.replace(self._task, completed=())
         return step.outcome, self._document("action", outcome=step.outcome, reward=step.reward)
 
     def gripper(self, pick: bool, stamp: Stamp = (0, 0)) -> tuple[bool, str, SimState]:
