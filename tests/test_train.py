@@ -125,6 +125,10 @@ def test_objects_by_name_or_count() -> None:
     (["--objects", "bowl,spoon"], "spoon"),
     (["--set", "learning_rat=1"], "KEY one of"),
     (["--set", "batch_size=many"], "bad value for batch_size"),
+    (["--set", "reward.scaling=cubic"], "unknown reward scaling 'cubic'"),
+    (["--set", "reward.stage_rewards=5,nan"], "must be numbers in"),
+    (["--set", "reward.step_penalty=1e400"], "must be numbers in"),
+    (["--set", "reward.bonus=1"], "KEY one of"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
@@ -274,3 +278,18 @@ def test_the_polyak_target_can_be_the_policy_that_acts_is_checked_and_kept(tmp_p
     kept = load_checkpoint(result.model_path).model_state
     for key, value in snapshots[0].items():
         assert torch.equal(kept[key], value), key
+
+
+def test_the_reward_is_one_nested_config_and_old_flat_configs_still_load() -> None:
+    nested = TrainConfig().replace(**{"reward.shaping": "neutral", "reward.step_penalty": -0.1})
+    assert nested.reward.shaping == "neutral" and nested.reward.step_penalty == -0.1
+    assert TrainConfig.from_dict(nested.to_dict()) == nested
+    legacy = {k: v for k, v in TrainConfig().to_dict().items() if k != "reward"}
+    legacy.update(step_penalty=-0.1, stage_rewards=[5.0, 10.0], reward_scaling="norm", reward_shaping="neutral")
+    old = TrainConfig.from_dict(legacy)  # run folders and checkpoints written before the nesting
+    assert (old.reward.step_penalty, old.reward.stage_rewards, old.reward.scaling, old.reward.shaping) == (
+        -0.1, (5.0, 10.0), "norm", "neutral")
+    with pytest.raises(ConfigError, match="unknown reward config keys \\['bonus'\\]"):
+        TrainConfig.from_dict({"reward": {"bonus": 1.0}})
+    with pytest.raises(ConfigError, match="unknown reward shaping 'sideways'"):
+        TrainConfig().replace(**{"reward.shaping": "sideways"})
