@@ -4,6 +4,8 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 PKGS    := icl_common icl_instruction_node icl_sim_node icl_policy_node icl_bringup
 SETUPS  := $(foreach p,$(PKGS),src/$(p)/setup.py)
+# the real ros2 CLI and ros2 launch as wheels (../shared/ros2-tools/README.md); optional
+ROS2_TOOLS ?= ../shared/ros2-tools
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 
@@ -14,6 +16,8 @@ $(STAMP): requirements.txt $(SETUPS)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
 	$(PY) -m pip install -q --no-deps $(foreach p,$(PKGS),-e src/$(p))
+	if [ -x $(ROS2_TOOLS)/install.sh ]; then $(ROS2_TOOLS)/install.sh $(VENV); \
+	else echo "$(ROS2_TOOLS) absent: the ros2 CLI and ros2 launch tests will skip"; fi
 	touch $(STAMP)
 
 venv: $(STAMP)
