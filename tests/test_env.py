@@ -40,7 +40,8 @@ def test_observation_holds_the_frame_and_the_stage_instruction() -> None:
     env = make(stage=2)
     obs, info = env.reset(seed=3)
     assert obs["image"].shape == (32, 32, 3) and obs["image"].dtype == np.uint8
-    assert np.array_equal(obs["image"], env.render())
+    assert env.render() is None  # gymnasium's default render_mode
+    assert np.array_equal(obs["image"], make(stage=2, render_mode="rgb_array").reset(seed=3)[0]["image"])
     assert np.array_equal(obs["instruction"], env.vocabulary.encode("find the bread, take it", 16))
     assert info["plan"]["text"] == "find the bread, take it"
     assert set(info) >= {"state_key", "ground_truth", "subtask_index", "shortest_path_length", "plan", "events"}

@@ -2,8 +2,10 @@
 
 Observation: ``{"image": uint8 H x W x 3, "instruction": int64 (max_tokens,)}`` (the stage's
 text as vocabulary ids); actions: ``Discrete(stage plan's n_actions)`` with the fixed ids of
-:class:`icl_sim_node.core.world.Action`. A thin wrapper of :class:`TaskEpisode`, so it draws the
-episodes the trainer and the sim node draw. Registered on import of this module.
+:class:`icl_sim_node.core.world.Action`, or, with ``fixed_action_space=True``, ``Discrete(5)`` for
+every stage with the stage's actions in :meth:`ICLKitchenEnv.action_masks`. A thin wrapper of
+:class:`TaskEpisode`, so it draws the episodes the trainer and the sim node draw. Registered (with
+its time limit) on import of the ``icl_sim_node`` package.
 """
 from __future__ import annotations
 
@@ -18,12 +20,13 @@ from icl_instruction_node.core.parser import PAPER_INSTRUCTION, parse_instructio
 from icl_instruction_node.core.plan import Plan
 from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
 
+from icl_sim_node import ENV_ID, MAX_EPISODE_STEPS
 from icl_sim_node.core.episode import StartSampler, TaskEpisode, check_start_set
 from icl_sim_node.core.oracle import Oracle
 from icl_sim_node.core.rewards import RewardConfig
-from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, check_action
+from icl_sim_node.core.world import Action, KitchenWorld, Pose, WorldConfig, check_action
 
-ENV_ID = "ICLKitchen-v0"
+__all__ = ["ENV_ID", "ICLKitchenEnv"]
 
 
 class ICLKitchenEnv(gymnasium.Env):
@@ -33,7 +36,16 @@ class ICLKitchenEnv(gymnasium.Env):
     With ``targets``, every reset replaces the plan's first-named object by one drawn from them.
     Episodes start by :class:`TaskEpisode`'s start rule in ``start_set`` ("train", "heldout" or
     "all" of the layout's seeded split). ``reset(options=...)`` accepts ``"start_pose"``
-    (:class:`Pose` or ``(x, y, heading)``) and ``"target"``.
+    (:class:`Pose` or ``(x, y, heading)``) and ``"target"``. ``step`` takes every action the
+    action space contains (an int, a numpy integer or a 0-d integer array, as SB3 predicts).
+
+    ``fixed_action_space=True`` keeps ``Discrete(5)`` at every stage, so one model (e.g. SB3's, whose
+    ``set_env`` refuses a changed space) can move from stage to stage; :meth:`action_masks` says
+    which actions the stage offers (sb3-contrib's MaskablePPO reads it). What it changes: the
+    stage's other actions are carried out too, as in the full world (a pick the plan does not make
+    fails the episode), so an agent that ignores the mask faces a harder task than the paper's
+    stage. ``render_mode`` is None (gymnasium's default) or ``"rgb_array"``; the observation holds
+    the frame either way.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -45,13 +57,14 @@ class ICLKitchenEnv(gymnasium.Env):
         stage: int | None = None,
         targets: Sequence[str] | None = None,
         image_size: int = 128,
-        max_steps: int = 200,
+        max_steps: int = MAX_EPISODE_STEPS,
         reward: RewardConfig | None = None,
         vocabulary: Vocabulary | None = None,
         max_tokens: int = 16,
-        render_mode: str | None = "rgb_array",
+        render_mode: str | None = None,
         render_cache_size: int = 1024,
         start_set: str = "train",
+        fixed_action_space: bool = False,
     ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not supported; supported: 'rgb_array'")
@@ -75,7 +88,7 @@ class ICLKitchenEnv(gymnasium.Env):
             "image": spaces.Box(0, 255, (size, size, 3), np.uint8),
             "instruction": spaces.Box(0, len(self.vocabulary) - 1, (max_tokens,), np.int64),
         })
-        self.action_space = spaces.Discrete(self.n_actions)
+        self.action_space = spaces.Discrete(len(Action) if fixed_action_space else self.n_actions)
         self._use_plan(self.stage_plan)
 
     def _use_plan(self, plan: Plan) -> None:
@@ -113,9 +126,13 @@ class ICLKitchenEnv(gymnasium.Env):
         self.episode.reset(self.plan, self.np_random, self.start_set, options.get("start_pose"))
         return self._observation(), self._info([])
 
-    def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """One action of the stage's action space."""
-        action = check_action(action, self.n_actions)
+    def action_masks(self) -> np.ndarray:
+        """Which actions of the action space the stage offers (bool, one per action)."""
+        return np.arange(self.action_space.n) < self.n_actions
+
+    def step(self, action: int | np.integer | np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """One action of the action space."""
+        action = check_action(action, int(self.action_space.n))
         if self.episode.plan is None or self.episode.over:
             raise RuntimeError("call reset() before step() (the episode has not started or is over)")
         step = self.episode.step(action)
@@ -125,7 +142,7 @@ class ICLKitchenEnv(gymnasium.Env):
         return self._observation(), float(step.reward), step.terminated, step.truncated, info
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return {"image": self.render(), "instruction": self._tokens.copy()}
+        return {"image": self._frame(), "instruction": self._tokens.copy()}
 
     def _info(self, events: list[str]) -> dict[str, Any]:
         return {
@@ -143,14 +160,14 @@ class ICLKitchenEnv(gymnasium.Env):
         """A shortest action sequence finishing this episode from where it stands, or None."""
         return self.episode.oracle_actions()
 
-    def render(self) -> np.ndarray:
-        """The current camera frame (RGB uint8 H x W x 3)."""
+    def _frame(self) -> np.ndarray:
         return np.array(self.world.render_state(self.episode.state))
+
+    def render(self) -> np.ndarray | None:
+        """The current camera frame (RGB uint8 H x W x 3) with ``render_mode="rgb_array"``, else None
+        (gymnasium's rule; the observation's ``"image"`` is the same frame)."""
+        return self._frame() if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
         """Release PyBullet."""
         self.world.close()
-
-
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="icl_sim_node.core.env:ICLKitchenEnv")

@@ -35,16 +35,16 @@ class Frame:
 def record_oracle_episode(env: ICLKitchenEnv, seed: int) -> tuple[list[Frame], list[str], bool]:
     """Play the oracle through one episode of ``env``: its frames, the events of each step
     (``"step 3: completed 0: find bread"``) and whether it succeeded."""
-    _, info = env.reset(seed=seed)
-    frames = [Frame(env.render(), env.world.state.pose, "start")]
+    observation, info = env.reset(seed=seed)
+    frames = [Frame(observation["image"], env.world.state.pose, "start")]
     log: list[str] = []
     success = False
     for step, action in enumerate(env.oracle_actions() or [], start=1):
-        _, _, terminated, truncated, info = env.step(action)
+        observation, _, terminated, truncated, info = env.step(action)
         log += [f"step {step}: {event}" for event in info["events"]]
         done = [e.split(": ", 1)[1] for e in info["events"] if e.startswith("completed")]
         caption = f"{step}: {' + '.join(done)}" if done else f"{step}: {ACTION_NAMES[action]}"
-        frames.append(Frame(env.render(), env.world.state.pose, caption, key=bool(done)))
+        frames.append(Frame(observation["image"], env.world.state.pose, caption, key=bool(done)))
         success = info["is_success"]
         if terminated or truncated:
             break

@@ -50,8 +50,11 @@ class Action(IntEnum):
 ACTION_NAMES: dict[int, str] = {a.value: a.name.lower() for a in Action}
 
 
-def check_action(action: int, n_actions: int = len(Action)) -> int:
-    """``action`` as an int if it is one of the first ``n_actions`` actions, else ValueError."""
+def check_action(action: int | np.integer | np.ndarray, n_actions: int = len(Action)) -> int:
+    """``action`` (an int, a numpy integer or a 0-d integer array) as an int if it is one of the
+    first ``n_actions`` actions, else ValueError."""
+    if isinstance(action, np.ndarray) and action.shape == ():
+        action = action[()]
     if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) or not 0 <= action < n_actions:
         allowed = ", ".join(f"{value} {ACTION_NAMES[value]}" for value in range(n_actions))
         raise ValueError(f"action {action!r} is not allowed; allowed: {allowed}")

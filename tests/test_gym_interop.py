@@ -1,0 +1,116 @@
+"""ICLKitchen-v0 as other gymnasium code uses it: registration, time limit, render mode, 0-d array
+actions, the fixed action space with masks, gymnasium's checker and a Stable-Baselines3 loop."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from icl_sim_node import ENV_ID, MAX_EPISODE_STEPS
+from icl_sim_node.core.env import ICLKitchenEnv
+
+SMALL = {"layout": "tiny", "image_size": 32}
+
+
+def test_make_with_the_module_prefix_registers_the_env_in_a_fresh_interpreter() -> None:
+    code = ("import gymnasium; env = gymnasium.make('icl_sim_node:ICLKitchen-v0', layout='tiny', image_size=32); "
+            "print(env.spec.id, env.spec.max_episode_steps, type(env.unwrapped).__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True).stdout
+    assert out.split() == [ENV_ID, str(MAX_EPISODE_STEPS), "ICLKitchenEnv"]
+
+
+def test_registered_time_limit_is_the_envs_step_limit() -> None:
+    env = gymnasium.make(ENV_ID, **SMALL, stage=1)
+    assert env.spec.max_episode_steps == MAX_EPISODE_STEPS == env.unwrapped.max_steps
+    env.reset(seed=0)
+    truncated, steps = False, 0
+    while not truncated:
+        _, _, terminated, truncated, _ = env.step(1)  # turning in place never finds anything
+        assert not terminated
+        steps += 1
+    assert steps == MAX_EPISODE_STEPS
+    env.close()
+
+
+def test_render_mode_defaults_to_none_and_rgb_array_renders_the_observed_frame() -> None:
+    plain = gymnasium.make(ENV_ID, **SMALL)
+    assert plain.unwrapped.render_mode is None
+    rendering = gymnasium.make(ENV_ID, **SMALL, render_mode="rgb_array")
+    observation, _ = rendering.reset(seed=4)
+    assert np.array_equal(rendering.render(), observation["image"])
+    with pytest.raises(ValueError, match="render_mode 'human' is not supported"):
+        ICLKitchenEnv(**SMALL, render_mode="human")
+    plain.close()
+    rendering.close()
+
+
+@pytest.mark.parametrize("action", [np.array(2), np.int64(2), 2, np.array(2, dtype=np.int32)])
+def test_every_action_the_space_contains_is_accepted(action: object) -> None:
+    env = ICLKitchenEnv(**SMALL, stage=1)
+    env.reset(seed=1)
+    assert env.action_space.contains(action)
+    _, _, _, _, info = env.step(action)  # type: ignore[arg-type]
+    assert info["steps"] == 1
+
+
+@pytest.mark.parametrize("action", [np.array(3), np.array([1]), np.array(1.0), np.array(True), 1.0, True])
+def test_actions_outside_the_space_are_refused_naming_the_allowed_ones(action: object) -> None:
+    env = ICLKitchenEnv(**SMALL, stage=1)
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match="is not allowed; allowed: 0 forward, 1 left, 2 right$"):
+        env.step(action)  # type: ignore[arg-type]
+
+
+def test_fixed_action_space_keeps_five_actions_and_masks_the_stages_own() -> None:
+    masks = []
+    for stage in (1, 2, 3, 4):
+        env = gymnasium.make(ENV_ID, **SMALL, stage=stage, fixed_action_space=True)
+        assert env.action_space == gymnasium.spaces.Discrete(5)
+        masks.append(env.unwrapped.action_masks().tolist())
+        check_env(env.unwrapped)
+        env.close()
+    assert masks == [[True, True, True, False, False], [True, True, True, True, False],
+                     [True, True, True, True, False], [True] * 5]
+    # default mode: the space is the stage's, and every action in it is unmasked
+    assert ICLKitchenEnv(**SMALL, stage=2).action_masks().tolist() == [True] * 4
+
+
+def test_fixed_action_space_carries_out_an_action_the_stage_does_not_offer() -> None:
+    fixed = ICLKitchenEnv(**SMALL, stage=1, fixed_action_space=True)  # "find the bread": no pick
+    staged = ICLKitchenEnv(**SMALL, stage=1)
+    for env in (fixed, staged):
+        env.reset(seed=0)
+    _, _, _, _, info = fixed.step(np.array(3))
+    assert info["outcome"]["action"] == 3 and info["outcome"]["event"] in {"picked", "failed"}
+    assert info["steps"] == 1
+    with pytest.raises(ValueError, match="action 3 is not allowed"):
+        staged.step(3)
+
+
+def test_stable_baselines3_dqn_learns_predicts_and_moves_to_the_next_stage() -> None:
+    sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed")
+    import torch
+
+    torch.set_num_threads(1)
+    sb3_size = {"layout": "tiny", "image_size": 64}  # SB3's NatureCNN needs 36 px at least
+    stage1 = gymnasium.make(ENV_ID, **sb3_size, stage=1, fixed_action_space=True, max_steps=20, max_episode_steps=20)
+    model = sb3.DQN("MultiInputPolicy", stage1, learning_starts=50, buffer_size=500, batch_size=16,
+                    train_freq=4, seed=2, device="cpu")
+    model.learn(total_timesteps=200)
+    obs, _ = stage1.reset(seed=5)
+    for _ in range(30):  # the idiomatic loop: model.predict gives a 0-d array
+        action, _ = model.predict(obs, deterministic=True)
+        assert isinstance(action, np.ndarray) and action.shape == ()
+        obs, _, terminated, truncated, _ = stage1.step(action)
+        if terminated or truncated:
+            obs, _ = stage1.reset()
+    stage2 = gymnasium.make(ENV_ID, **sb3_size, stage=2, fixed_action_space=True, max_steps=20, max_episode_steps=20)
+    model.set_env(stage2)  # the same space at every stage
+    model.learn(total_timesteps=100, reset_num_timesteps=False)
+    assert model.num_timesteps == 300
+    stage1.close()
+    stage2.close()
