@@ -1,17 +1,26 @@
-"""Sense-to-act latency of the policy node over DDS against the same policy called in one process.
+"""Sense-to-act latency of the policy node over DDS against the same policy called in one process
+and against a bare rclpy echo (the floor of any node over DDS).
 
 Frames are real renders of the kitchen (distinct states of a seeded random walk, the paper's
-plan). Both cases run the same checkpoint on the same frames:
+plan). The cases run the same checkpoint on the same frames:
 
-- ``in_process`` (the baseline): ``Policy.act(frame, stage text)`` called directly;
-- ``dds``: a ``policy_node`` process (own ROS domain, localhost discovery, Fast DDS); this script
-  plays the sim: it publishes the plan, then each frame on ``/camera/image_raw`` and its
-  ``/sim/state`` document (a ``SimState`` of the same stamp whose task is the plan), as the sim
-  node does, and times from the frame's publication to the arrival of the
-  command (a ``/cmd_vel`` Twist, or a ``/gripper`` request, which it serves). Lock-step: the next
-  frame goes out when the command has arrived.
+- ``in_process``: ``Policy.act(frame, stage plan)`` called directly;
+- ``echo`` (the floor): a process (``--echo-node``, run by :func:`icl_common.ros.nodes.run_node`
+  like every node, with the policy's camera subscription) that answers each frame with a Twist
+  at once: DDS, serialisation of the frame and two rclpy executors, no work;
+- ``dds``: a ``policy_node`` process (sim mode); this script plays the sim: it publishes the
+  plan, then each frame on ``camera/image_raw`` and its ``sim/state`` document (a ``SimState`` of
+  the same stamp whose task is the plan), as the sim node does, and times from the frame's
+  publication to the arrival of the command (a ``cmd_vel`` Twist, or a ``gripper`` request, which
+  it serves). Lock-step: the next frame goes out when the command has arrived;
+- ``dds_camera``: the same in camera mode (``mode:=camera``, ``min_action_period:=0``): the frame
+  alone causes the command.
 
-Latencies are per frame, after ``--warmup`` frames; the figures are p50 / p95 / mean in ms.
+Each process has its own ROS domain, localhost discovery, Fast DDS. ``--runs`` repeats the
+process cases (interleaved, so a busy spell of the shared machine hits all of them); each run's
+figures and the load average (1 min, ``os.getloadavg``) before it are kept, and the summary is
+the run with the median ``dds`` p95. Latencies are per frame, after ``--warmup`` frames; the
+figures are p50 / p95 / mean in ms, each also as the excess over the echo of the same run.
 Writes ``bench/results/latency.json``.
 """
 from __future__ import annotations
@@ -29,23 +38,26 @@ from pathlib import Path
 import numpy as np
 import torch
 from geometry_msgs.msg import Twist
+from rclpy import node as rclpy_node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from icl_common.core import topics
-from icl_common.core.processes import ros_environment, stop_process
-from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, ContextNode
+from icl_common.core.processes import VENV_BIN, ros_environment, stop_process
+from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, ContextNode, MatchingSubscription, run_node
 from icl_instruction_node.core.parser import PAPER_PLAN
 from icl_instruction_node.core.plan import Plan
 from icl_policy_node.core.commands import image_fields
 from icl_policy_node.core.policy import Policy
+from icl_policy_node.ros.policy_node import CAMERA_DEPTH
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 from icl_sim_node.core.sim_state import SimState, TaskStatus
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
 RESULT = Path(__file__).resolve().parent / "results" / "latency.json"
-VENV_BIN = Path(sys.executable).parent
+#: The process cases and the command line of each (after the interpreter or console script).
+CASES = ("echo", "dds", "dds_camera")
 
 
 def kitchen_frames(count: int, image_size: int, seed: int) -> list[np.ndarray]:
@@ -121,23 +133,56 @@ class FakeSim(ContextNode):
 
 
 
-def over_dds(checkpoint: Path, frames: list[np.ndarray], plan: Plan, warmup: int, domain_id: int,
-             torch_threads: int, log: Path) -> list[float]:
-    """Seconds from each frame's publication to the policy node's command (after ``warmup`` frames)."""
+class EchoNode(rclpy_node.Node):
+    """The floor: answers every camera frame with a forward Twist, at once (``--echo-node``)."""
+
+    def __init__(self) -> None:
+        super().__init__("bench_echo")
+        self.twist = Twist()
+        self.twist.linear.x = 0.25
+        self.commands = self.create_publisher(Twist, topics.CMD_VEL_TOPIC, COMMAND_QOS)
+        self.camera = MatchingSubscription(self, Image, topics.CAMERA_TOPIC, self._on_image, CAMERA_DEPTH)
+
+    def _on_image(self, msg: Image) -> None:
+        self.commands.publish(self.twist)
+
+
+def node_command(case: str, checkpoint: Path, torch_threads: int) -> list[str]:
+    """The argv of the process of ``case``."""
+    if case == "echo":
+        return [sys.executable, str(Path(__file__).resolve()), "--echo-node"]
+    mode = ["-p", "mode:=camera", "-p", "min_action_period:=0.0"] if case == "dds_camera" else []
+    return [str(VENV_BIN / "policy_node"), "--ros-args", "-p", f"checkpoint:={checkpoint}", "-p", "max_steps:=1000000",
+            "-p", f"torch_threads:={torch_threads}", *mode]
+
+
+def over_dds(command: list[str], frames: list[np.ndarray], plan: Plan, warmup: int, domain_id: int,
+             log: Path) -> list[float]:
+    """Seconds from each frame's publication to the command of the node ``command`` starts (after
+    ``warmup`` frames)."""
     with open(log, "w") as output:
-        node = subprocess.Popen([str(VENV_BIN / "policy_node"), "--ros-args", "-p", f"checkpoint:={checkpoint}",
-                                 "-p", "max_steps:=1000000", "-p", f"torch_threads:={torch_threads}"],
-                                env=ros_environment(domain_id), stdout=output, stderr=subprocess.STDOUT,
+        node = subprocess.Popen(command, env=ros_environment(domain_id), stdout=output, stderr=subprocess.STDOUT,
                                 start_new_session=True)
     sim = FakeSim(domain_id, plan)
     try:
-        sim.spin_until(lambda: sim.plans.get_subscription_count() >= 1 and sim.camera.get_subscription_count() >= 1
-                       and sim.state.get_subscription_count() >= 1, 60, "the policy node")
+        alive = lambda: _check_alive(node, log)  # noqa: E731
+        sim.spin_until(lambda: sim.camera.get_subscription_count() >= 1, 60, "the node's camera subscription",
+                       check=alive)
         sim.plans.publish(String(data=plan.to_json()))
+        sim.publish(frames[0], "reset")
+        deadline = time.monotonic() + 60  # the first command may be lost (the node's writer not matched yet)
+        while sim.commands == 0:
+            try:
+                sim.spin_until(lambda: sim.commands > 0, 1.0, "the first command", check=alive)
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise
+                sim.publish(frames[0], "action")
         times = []
-        for index, frame in enumerate(frames):
-            sent = sim.publish(frame, "reset" if index == 0 else "action")
-            sim.spin_until(lambda: sim.commands > index, 30, f"the command for frame {index}")
+        for index, frame in enumerate(frames[1:], start=1):
+            done = sim.commands
+            sent = sim.publish(frame, "action")
+            sim.spin_until(lambda: sim.commands > done, 30, f"the command for frame {index}", check=alive)
             if index >= warmup:
                 times.append(sim.command_time - sent)
         return times
@@ -146,14 +191,45 @@ def over_dds(checkpoint: Path, frames: list[np.ndarray], plan: Plan, warmup: int
         stop_process(node, timeout=20.0)
 
 
+def _check_alive(process: subprocess.Popen, log: Path) -> None:
+    """A RuntimeError with the end of its log if the node process has ended."""
+    if process.poll() is not None:
+        raise RuntimeError(f"the node exited with status {process.returncode}: {log.read_text()[-2000:]}")
+
+
+def run_cases(args: argparse.Namespace, frames: list[np.ndarray], folder: Path) -> list[dict]:
+    """``args.runs`` runs of every process case; per run: each case's summary, its excess over the
+    echo, and the load average before the run."""
+    runs = []
+    for run in range(args.runs):
+        load = round(os.getloadavg()[0], 2)
+        cases = {}
+        for offset, case in enumerate(CASES):
+            seconds = over_dds(node_command(case, args.checkpoint.resolve(), args.torch_threads), frames, PAPER_PLAN,
+                               args.warmup, args.domain_id + offset, folder / f"{case}.log")
+            cases[case] = summary(seconds)
+        for case in CASES[1:]:
+            cases[case]["over_echo_p50_ms"] = round(cases[case]["p50_ms"] - cases["echo"]["p50_ms"], 3)
+            cases[case]["over_echo_p95_ms"] = round(cases[case]["p95_ms"] - cases["echo"]["p95_ms"], 3)
+        runs.append({"run": run + 1, "load_average_1min": load, **cases})
+        print(f"run {run + 1}: load {load}; " + "; ".join(f"{case} p50 {cases[case]['p50_ms']} p95 {cases[case]['p95_ms']}"
+                                                       for case in CASES), file=sys.stderr)
+    return runs
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run both cases and write the JSON."""
+    """Run every case and write the JSON (or, with ``--echo-node``, be the echo node)."""
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv[:1] == ["--echo-node"]:
+        return run_node(EchoNode, "bench_echo", argv[1:])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint_path())
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--torch-threads", type=int, default=1, help="in both cases (the node's default is 1)")
+    parser.add_argument("--torch-threads", type=int, default=1, help="in every case (the node's default is 1)")
+    parser.add_argument("--runs", type=int, default=3, help="runs of the process cases (default 3)")
     parser.add_argument("--domain-id", type=int, default=220 + os.getpid() % 10)
     parser.add_argument("--output", type=Path, default=RESULT)
     args = parser.parse_args(argv)
@@ -161,14 +237,16 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"checkpoint {str(args.checkpoint)!r} does not exist (train one or pass --checkpoint)")
     if args.frames <= args.warmup + 1:
         parser.error(f"--frames ({args.frames}) must exceed --warmup + 1 ({args.warmup + 1})")
+    if args.runs < 1:
+        parser.error(f"--runs must be >= 1, got {args.runs}")
     torch.set_num_threads(args.torch_threads)
     policy = Policy.from_checkpoint(args.checkpoint)
     frames = kitchen_frames(args.frames, policy.config.image_size, args.seed)
     baseline = in_process(policy, frames, PAPER_PLAN, args.warmup)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as folder:
-        dds = over_dds(args.checkpoint.resolve(), frames, PAPER_PLAN, args.warmup, args.domain_id,
-                       args.torch_threads, Path(folder) / "policy_node.log")
+        runs = run_cases(args, frames, Path(folder))
+    median = sorted(runs, key=lambda run: run["dds"]["p95_ms"])[len(runs) // 2]
     result = {
         "benchmark": "latency",
         "what": "camera frame published -> command received (Twist or /gripper request), ms",
@@ -176,10 +254,11 @@ def main(argv: list[str] | None = None) -> int:
         "frames": args.frames, "warmup": args.warmup, "seed": args.seed, "torch_threads": args.torch_threads,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
         "in_process": summary(baseline),
-        "dds": summary(dds),
+        "median_run": median["run"],
+        **{case: median[case] for case in CASES},
+        "load_average_1min": median["load_average_1min"],
+        "runs": runs,
     }
-    result["dds_over_in_process_p50"] = round(result["dds"]["p50_ms"] / result["in_process"]["p50_ms"], 2)
-    result["dds_overhead_p50_ms"] = round(result["dds"]["p50_ms"] - result["in_process"]["p50_ms"], 3)
     args.output.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
     return 0

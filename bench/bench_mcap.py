@@ -22,14 +22,17 @@ import tempfile
 import time
 from pathlib import Path
 
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 
 from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions
+from icl_common.core.topics import CAMERA_TOPIC
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
 RESULT = Path(__file__).resolve().parent / "results" / "mcap.json"
-TOPIC, TYPE = "/camera/image_raw", "sensor_msgs/msg/Image"
+#: the camera topic as the recorder names it in a graph in the root namespace
+TOPIC, TYPE = expand_topic_name(CAMERA_TOPIC, "icl_recorder", "/"), "sensor_msgs/msg/Image"
 
 
 def rendered_frames(size: int, count: int, seed: int) -> list[bytes]:

@@ -1,5 +1,5 @@
 """Helpers of the training, policy-node, trainer-node and graph tests: quick training settings,
-ROS args, the graph's outputs. Their fixtures (``tiny_checkpoint``, ``encoder_file``) are in
+ROS args, the graph's outputs, a policy's greedy rollout in process. Their fixtures (``tiny_checkpoint``, ``encoder_file``) are in
 conftest.py; ``tiny_checkpoint`` trains with :data:`TINY_TRAINING` (about 10 s on one core).
 Tests that need a policy that succeeds use the shipped checkpoint instead.
 """
@@ -65,18 +65,44 @@ def paper_plan_json() -> str:
     return PAPER_PLAN.to_json()
 
 
+def greedy_rollout(checkpoint: Path, seed: int, instruction: str, max_steps: int = 200) -> int | None:
+    """Steps the policy needs in process for ``instruction``, from the start pose a sim node with
+    ``seed`` gives it (None: no success within ``max_steps``)."""
+    from icl_instruction_node.core.parser import parse_instruction
+    from icl_policy_node.core.policy import Policy
+    from icl_sim_node.core.sim_config import SimNodeConfig
+    from icl_sim_node.core.sim_session import SimSession
+    from icl_sim_node.core.world import KitchenWorld, WorldConfig
+
+    policy = Policy.from_checkpoint(checkpoint)
+    plan = parse_instruction(instruction)
+    config = WorldConfig(layout=policy.config.layout, image_size=policy.config.image_size, seed=seed)
+    with KitchenWorld(config) as world:
+        session = SimSession(world, start_set=SimNodeConfig().start_set, seed=seed)  # what the sim node does
+        session.reset()
+        session.set_plan(plan.to_json())  # the plan restarts the unmoved first episode by the start rule
+        for step in range(1, max_steps + 1):
+            action, _ = policy.act(world.render(), plan)
+            _, document = session.act(action)
+            if document.task is not None and document.task.done:
+                return step if document.task.success else None
+    return None
+
+
 def start_graph(client: Any) -> tuple[dict[str, list], Any]:
     """Collect /sim/state, /policy/status and /cmd_vel on ``client``; return them and a latched
     publisher of /instruction/stages (the nodes themselves are started by the test)."""
     from geometry_msgs.msg import Twist
     from std_msgs.msg import String
 
+    from icl_common.core import topics
     from icl_common.ros.nodes import LATCHED_QOS
     from ros_harness import collect
 
-    received = {"states": collect(client, String, "/sim/state"), "status": collect(client, String, "/policy/status"),
-                "twists": collect(client, Twist, "/cmd_vel", qos=10)}
-    return received, client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+    received = {"states": collect(client, String, topics.SIM_STATE_TOPIC),
+                "status": collect(client, String, topics.POLICY_STATUS_TOPIC),
+                "twists": collect(client, Twist, topics.CMD_VEL_TOPIC, qos=10)}
+    return received, client.node.create_publisher(String, topics.STAGES_TOPIC, LATCHED_QOS)
 
 
 def last_status(received: dict[str, list]) -> dict[str, Any]:

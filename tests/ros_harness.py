@@ -22,12 +22,21 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 from unittest import mock
 
+from icl_common.core.processes import VENV_BIN
+from icl_common.core import topics
 from icl_common.core.processes import ros_environment, stop_process
 from icl_common.ros.nodes import ContextNode
 from icl_sim_node.core.sim_state import SimState
 
-VENV_BIN = Path(sys.executable).parent
 _domain_ids = itertools.count(1 + os.getpid() % 40)
+
+
+def resolved(name: str, namespace: str = "/") -> str:
+    """The absolute name a node in ``namespace`` gives the (relative) topic or service ``name``
+    (rclpy's own expansion; ``resolved(topics.SIM_STATE_TOPIC, "/r1") == "/r1/sim/state"``)."""
+    from rclpy.expand_topic_name import expand_topic_name
+
+    return expand_topic_name(name, "node", namespace)
 
 
 def next_domain_id() -> int:
@@ -187,7 +196,7 @@ def sync_with_sim(client: TestClient, states: list, timeout: float = 30.0) -> No
     def answered() -> bool:
         return any(SimState.from_json(m.data).event == "plan_error" for m in states[already:])
 
-    probe = client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+    probe = client.node.create_publisher(String, topics.STAGES_TOPIC, LATCHED_QOS)
     probe.publish(String(data='{"sync probe": true}'))
     client.spin_until(answered, timeout, "the sim's answer to the sync probe")
 
@@ -222,13 +231,13 @@ def connect_sim(client: TestClient, timeout: float = 30.0) -> SimEndpoints:
     from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS
 
     sim = SimEndpoints(
-        images=collect(client, Image, "/camera/image_raw"),
-        odoms=collect(client, Odometry, "/odom"),
-        states=collect(client, String, "/sim/state"),
-        cmd_vel=client.node.create_publisher(Twist, "/cmd_vel", COMMAND_QOS),
-        plans=client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS),
-        gripper=client.node.create_client(SetBool, "/gripper"),
-        reset=client.node.create_client(Trigger, "/sim/reset"),
+        images=collect(client, Image, topics.CAMERA_TOPIC),
+        odoms=collect(client, Odometry, topics.ODOM_TOPIC),
+        states=collect(client, String, topics.SIM_STATE_TOPIC),
+        cmd_vel=client.node.create_publisher(Twist, topics.CMD_VEL_TOPIC, COMMAND_QOS),
+        plans=client.node.create_publisher(String, topics.STAGES_TOPIC, LATCHED_QOS),
+        gripper=client.node.create_client(SetBool, topics.GRIPPER_SERVICE),
+        reset=client.node.create_client(Trigger, topics.SIM_RESET_SERVICE),
     )
     client.spin_until(lambda: sim.images and sim.odoms and sim.states, timeout, "the first frame, odometry and state")
     wait_for_subscribers(client, sim.cmd_vel, timeout=timeout)

@@ -66,19 +66,26 @@ def test_bad_layouts_are_errors(plan: tuple[str, ...], items: dict, message: str
         Layout("bad", plan, items)
 
 
-def test_default_topic_and_service_names_are_design_md_s() -> None:
+def test_default_topic_and_service_names_are_relative_and_design_md_s_in_the_root_namespace() -> None:
+    from rclpy.expand_topic_name import expand_topic_name
+
     from icl_common.core import topics
     from icl_instruction_node.ros.instruction_node import InstructionNodeConfig
     from icl_sim_node.core.sim_config import SimNodeConfig
 
+    def root(*names: str) -> tuple[str, ...]:
+        assert not any(name.startswith("/") for name in names), "relative, so that a namespace moves them"
+        return tuple(expand_topic_name(name, "node", "/") for name in names)
+
     # DESIGN.md, "ROS graph": icl_sim, icl_instruction, icl_policy, icl_trainer
-    assert topics.DESIGN_TOPICS == ("/camera/image_raw", "/odom", "/sim/state", "/cmd_vel", "/instruction",
-                                    "/instruction/stages", "/policy/status", "/training/progress")
-    assert (topics.GRIPPER_SERVICE, topics.SIM_RESET_SERVICE) == ("/gripper", "/sim/reset")
+    assert root(*topics.DESIGN_TOPICS) == ("/camera/image_raw", "/odom", "/sim/state", "/cmd_vel", "/instruction",
+                                           "/instruction/stages", "/policy/status", "/training/progress")
+    assert root(topics.GRIPPER_SERVICE, topics.SIM_RESET_SERVICE) == ("/gripper", "/sim/reset")
+    assert root(topics.INSTRUCTION_ERROR_TOPIC, topics.TRAINING_TASK_TOPIC) == ("/instruction/error", "/training/task")
     sim = SimNodeConfig()
-    assert (sim.camera_topic, sim.odom_topic, sim.state_topic, sim.cmd_vel_topic, sim.stages_topic) == (
+    assert root(sim.camera_topic, sim.odom_topic, sim.state_topic, sim.cmd_vel_topic, sim.stages_topic) == (
         "/camera/image_raw", "/odom", "/sim/state", "/cmd_vel", "/instruction/stages")
-    assert (sim.gripper_service, sim.reset_service) == ("/gripper", "/sim/reset")
+    assert root(sim.gripper_service, sim.reset_service) == ("/gripper", "/sim/reset")
     instruction = InstructionNodeConfig()
-    assert (instruction.instruction_topic, instruction.stages_topic, instruction.error_topic) == (
+    assert root(instruction.instruction_topic, instruction.stages_topic, instruction.error_topic) == (
         "/instruction", "/instruction/stages", "/instruction/error")

@@ -78,14 +78,14 @@ def test_an_empty_or_barely_started_file_names_its_reason(tmp_path: Path) -> Non
     with pytest.raises(CheckpointError, match=r"is empty \(0 bytes\): truncated, or still being written$"):
         load_checkpoint(path)
     path.write_bytes(b"\x80\x02")  # a pickle cut after its header: torch's EOFError has no message
-    with pytest.raises(CheckpointError, match=r"is corrupt or truncated: EOFError$"):
+    with pytest.raises(CheckpointError, match=r"not a valid icl-mdqn checkpoint: it is corrupt or truncated \(EOFError\)$"):
         load_checkpoint(path)
 
 
 def test_a_plain_state_dict_is_not_a_checkpoint(tmp_path: Path) -> None:
     path = tmp_path / "weights.pt"
     torch.save(SimCNN().state_dict(), path)
-    with pytest.raises(CheckpointError, match="is not an icl-mdqn checkpoint"):
+    with pytest.raises(CheckpointError, match="not a valid icl-mdqn checkpoint: it is a torch file of something else"):
         load_checkpoint(path)
 
 
@@ -103,9 +103,37 @@ def test_loading_never_runs_code_from_the_file(tmp_path: Path) -> None:
     marker = tmp_path / "pwned"
     path = tmp_path / "hostile.pt"
     torch.save({"format": "icl-mdqn", "format_version": FORMAT_VERSION, "payload": _Hostile(marker)}, path)
-    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+    with pytest.raises(CheckpointError, match="refers to the Python object .*, which is never loaded"):
         load_checkpoint(path)
     assert not marker.exists()
+
+
+def _foreign_files(folder: Path) -> dict[str, Path]:
+    """Files torch refuses to load weights-only, each for another reason."""
+    import pickle
+
+    files = {"random bytes": folder / "random.pt", "a plain pickle": folder / "plain.pt",
+             "a torch module": folder / "module.pt", "hostile": folder / "hostile.pt"}
+    files["random bytes"].write_bytes(bytes(range(256)) * 4)
+    files["a plain pickle"].write_bytes(pickle.dumps({"weights": [1, 2]}, protocol=4))
+    torch.save({"model": torch.nn.Linear(2, 2)}, files["a torch module"])
+    torch.save({"payload": _Hostile(folder / "pwned")}, files["hostile"])
+    return files
+
+
+def test_a_file_torch_refuses_is_named_without_torch_s_own_advice(tmp_path: Path,
+                                                                 recwarn: pytest.WarningsRecorder) -> None:
+    for what, path in _foreign_files(tmp_path).items():
+        with pytest.raises(CheckpointError) as refused:
+            load_checkpoint(path)
+        message = str(refused.value)
+        assert message.startswith(f"checkpoint {str(path)!r} is not a valid icl-mdqn checkpoint: "), what
+        assert "\n" not in message and len(message) < 250, (what, message)
+        for torch_text in ("file an issue", "weights_only", "torch.load", "PyTorch"):
+            assert torch_text not in message, (what, message)
+    assert not [w for w in recwarn if "pickle" in str(w.message)], "torch's pickle-protocol warning is not shown"
+    assert "it refers to the Python object torch.nn.modules.linear.Linear" in str(
+        pytest.raises(CheckpointError, load_checkpoint, tmp_path / "module.pt").value)
 
 
 def test_malformed_fields_are_clear_errors(tmp_path: Path) -> None:

@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 
 from icl_bringup.core import cli
+from icl_common.core.processes import VENV_BIN
 
-ICL = str(Path(sys.executable).parent / "icl")
+ICL = str(VENV_BIN / "icl")
 
 
 @pytest.mark.parametrize("argv", [[], ["--help"], ["-h"], ["help"]])
@@ -82,3 +83,49 @@ def test_arguments_and_exit_status_go_through_to_the_command(monkeypatch: pytest
     assert seen == [["--flag", "value"]]
     module.main = lambda argv: None
     assert cli.main(["probe"]) == 0
+
+
+@pytest.mark.parametrize("name", list(cli.SUBCOMMANDS))
+def test_every_command_s_help_prints_usage_and_starts_nothing(name: str, monkeypatch: pytest.MonkeyPatch,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    import rclpy
+
+    def started(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"icl {name} --help initialised rclpy")
+
+    monkeypatch.setattr(rclpy, "init", started)
+    try:
+        status = cli.main([name, "--help"])
+    except SystemExit as exited:  # argparse's --help
+        status = exited.code
+    assert status == 0
+    assert capsys.readouterr().out.startswith("usage: ")
+
+
+def test_icl_sim_help_from_the_console_script_prints_help_instead_of_starting_the_node() -> None:
+    result = subprocess.run([ICL, "sim", "--help"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and result.stdout.startswith("usage: sim_node [--ros-args"), result.stderr
+    assert "config:" not in result.stdout + result.stderr, "the node started"
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--layout", "nowhere"], "unknown layout 'nowhere'; known: kitchen, galley, island, tiny"),
+    (["--image-size", "8"], "image_size 8 is not allowed; allowed: an int in 16..1024"),
+    (["--layout", "tiny", "--objects", "potato"], "layout 'tiny' has no 'potato'; it has: bowl, bread"),
+    (["--runs-dir", "{file}"], "runs folder '{file}' is not a folder"),
+    (["--instruction", "slice the bread"], "unsupported verb 'slice'"),
+])
+def test_icl_train_refuses_a_bad_config_before_any_work(args: list[str], message: str, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_policy_node.training import training_run
+
+    def work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("training (encoder pretraining first) started")
+
+    monkeypatch.setattr(training_run, "prepare_encoder", work)  # start_run checks the config before it
+    file = tmp_path / "runs"
+    file.write_text("")
+    assert cli.main(["train", *(arg.format(file=file) for arg in args)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("icl train: ") and message.format(file=file) in err and "Traceback" not in err

@@ -33,3 +33,11 @@ def test_a_missing_executable_names_the_places_looked_at(tmp_path, monkeypatch) 
     _executable(tmp_path / "install" / "lib" / "icl_sim_node" / "not_the_record")
     with pytest.raises(RuntimeError, match=r"'record' of package 'icl_bringup' not found.*install/lib/icl_bringup"):
         graph_demo.executable_path("record")
+
+
+def test_the_tests_start_node_executables_from_the_demo_s_one_venv_bin() -> None:
+    import ros_harness
+
+    assert ros_harness.VENV_BIN is graph_demo.VENV_BIN
+    for module in (ros_harness, graph_demo):
+        assert "VENV_BIN =" not in Path(module.__file__).read_text(), "one definition, in icl_common.core.processes"

@@ -20,14 +20,15 @@ import pytest
 from std_msgs.msg import String
 
 from icl_bringup.ros.mcap_io import iter_records
+from icl_common.core import topics
 from icl_common.core.processes import ros_environment, stop_process
 from icl_common.ros.nodes import COMMAND_QOS
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION, PAPER_PLAN
 from icl_sim_node.core.sim_state import TaskStatus
-from policy_fixtures import last_status, ros_args, start_graph, states_of
-from ros_harness import NodeProcess, wait_for_subscribers
+from policy_fixtures import greedy_rollout, last_status, ros_args, start_graph, states_of
+from ros_harness import NodeProcess, resolved, wait_for_subscribers
 
 pytestmark = pytest.mark.ros
 SHIPPED = shipped_checkpoint_path()
@@ -36,34 +37,11 @@ needs_shipped = pytest.mark.skipif(not SHIPPED.is_file(), reason=f"the shipped c
 SEEDS = range(10)
 
 
-def greedy_rollout(checkpoint: Path, seed: int, max_steps: int = 200) -> int | None:
-    """Steps the policy needs in process, from the start pose of a sim node with ``seed`` (None: no success)."""
-    from icl_instruction_node.core.parser import parse_instruction
-    from icl_policy_node.core.policy import Policy
-    from icl_sim_node.core.sim_config import SimNodeConfig
-    from icl_sim_node.core.sim_session import SimSession
-    from icl_sim_node.core.world import KitchenWorld, WorldConfig
-
-    policy = Policy.from_checkpoint(checkpoint)
-    plan = parse_instruction(PAPER_INSTRUCTION)
-    config = WorldConfig(layout=policy.config.layout, image_size=policy.config.image_size, seed=seed)
-    with KitchenWorld(config) as world:
-        session = SimSession(world, start_set=SimNodeConfig().start_set, seed=seed)  # what the sim node does
-        session.reset()
-        session.set_plan(plan.to_json())  # the plan restarts the unmoved first episode by the start rule
-        for step in range(1, max_steps + 1):
-            action, _ = policy.act(world.render(), plan)
-            _, document = session.act(action)
-            if document.task is not None and document.task.done:
-                return step if document.task.success else None
-    return None
-
-
 @pytest.fixture(scope="module")
 def solved_start() -> tuple[int, int]:
     """(seed, steps): the first sim seed whose start pose the shipped policy solves in process."""
     for seed in SEEDS:
-        steps = greedy_rollout(SHIPPED, seed)
+        steps = greedy_rollout(SHIPPED, seed, PAPER_INSTRUCTION)
         if steps is not None:
             return seed, steps
     pytest.fail(f"the shipped checkpoint solves the paper's example from none of the sim seeds {list(SEEDS)}")
@@ -84,7 +62,7 @@ def test_paper_instruction_succeeds_through_instruction_policy_and_sim_nodes(ros
     with NodeProcess("sim_node", ros_domain, sim_args), NodeProcess("instruction_node", ros_domain), \
             NodeProcess("policy_node", ros_domain) as policy:  # default checkpoint: the shipped one
         received, _ = start_graph(ros_client)
-        instruction = ros_client.node.create_publisher(String, "/instruction", COMMAND_QOS)
+        instruction = ros_client.node.create_publisher(String, topics.INSTRUCTION_TOPIC, COMMAND_QOS)
         ros_client.spin_until(lambda: last_status(received).get("checkpoint_loads") == 1, 90,
                               "the policy to load the shipped checkpoint")
         wait_for_subscribers(ros_client, instruction)
@@ -116,8 +94,9 @@ def test_demo_prints_each_stage_and_saves_the_recording_and_pictures(ros_domain,
     assert [int(n) for _, n in stages] == sorted(int(n) for _, n in stages)
     steps, oracle = map(int, re.search(r"(\d+) steps, oracle shortest path (\d+)", result.stdout).groups())
     assert oracle <= steps == in_process_steps
-    topics = Counter(record.topic for record in iter_records(tmp_path / "run.mcap"))
-    assert topics["/cmd_vel"] > 0 and topics["/camera/image_raw"] >= steps and topics["/instruction/stages"] == 1
+    recorded = Counter(record.topic for record in iter_records(tmp_path / "run.mcap"))
+    assert recorded[resolved(topics.CMD_VEL_TOPIC)] > 0 and recorded[resolved(topics.CAMERA_TOPIC)] >= steps
+    assert recorded[resolved(topics.STAGES_TOPIC)] == 1
     for picture in ("run.png", "oracle.png"):
         assert (tmp_path / picture).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -160,3 +139,9 @@ def test_demo_rejects_a_missing_checkpoint_with_status_2(tmp_path):
     result = subprocess.run(demo_command(tmp_path, 1, "--checkpoint", str(tmp_path / "none.pt")),
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "does not exist" in result.stderr
+
+
+@pytest.mark.parametrize("layout, named", [("gen:abc", "gen:abc"), ("gen:9-3", "gen:9-3"), ("nowhere", "nowhere")])
+def test_demo_rejects_a_bad_layout_with_status_2_naming_it(tmp_path, layout, named):
+    result = subprocess.run(demo_command(tmp_path, 1, "--layout", layout), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--layout" in result.stderr and named in result.stderr, result.stderr

@@ -23,11 +23,12 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from icl_common.core import topics
 from icl_instruction_node.core.catalogue import ALL_OBJECTS
 from icl_instruction_node.core.parser import MAX_LENGTH, PAPER_INSTRUCTION, PAPER_PLAN
 from icl_instruction_node.core.plan import SUBTASK_TYPES, Plan
 from icl_sim_node.core.sim_state import SimState, TaskStatus
-from ros_harness import capture_publishers, node_in_process
+from ros_harness import capture_publishers, node_in_process, resolved
 
 #: Inputs that broke nodes before (OverflowError, RecursionError, a 1 MB plan, int()'s digit limit).
 HOSTILE_TEXTS = (
@@ -110,7 +111,7 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
 
     with node_in_process(ros_domain, SimNode, "-p", "image_size:=32", "-p", f"motion_mode:={motion_mode}") as node:
         published = capture_publishers(node)
-        states, frames = published["/sim/state"], published["/camera/image_raw"]
+        states, frames = published[resolved(topics.SIM_STATE_TOPIC)], published[resolved(topics.CAMERA_TOPIC)]
         node._on_reset(Trigger.Request(), Trigger.Response())
         last = [SimState.from_json(states[-1].data)]  # the newest document
 
@@ -164,7 +165,7 @@ def test_instruction_node_answers_every_instruction_it_takes(ros_domain: int) ->
 
     with node_in_process(ros_domain, InstructionNode) as node:
         published = capture_publishers(node)
-        plans, errors = published["/instruction/stages"], published["/instruction/error"]
+        plans, errors = published[resolved(topics.STAGES_TOPIC)], published[resolved(topics.INSTRUCTION_ERROR_TOPIC)]
 
         @SETTINGS
         @given(text=INSTRUCTIONS)
@@ -186,7 +187,7 @@ def test_instruction_node_reports_the_instructions_dds_lost(ros_domain: int) -> 
     from icl_instruction_node.ros.instruction_node import InstructionNode
 
     with node_in_process(ros_domain, InstructionNode) as node:
-        errors = capture_publishers(node)["/instruction/error"]
+        errors = capture_publishers(node)[resolved(topics.INSTRUCTION_ERROR_TOPIC)]
         node._on_lost(SimpleNamespace(total_count=37, total_count_change=37))
         node._on_lost(SimpleNamespace(total_count=40, total_count_change=3))
         reports = [json.loads(message.data) for message in errors]
@@ -297,10 +298,10 @@ def test_policy_node_callbacks_are_total(ros_domain: int) -> None:
                 assert tracker.done == bool(tracker.reason) and tracker.reason in ("", "success", "failed", "max_steps")
                 assert node.skipped_frames - skipped in ((0, 1) if kind == "image" else (0,)), "a bad frame counts once"
                 assert node.watcher.policy is not None
-            for status in published["/policy/status"]:
+            for status in published[resolved(topics.POLICY_STATUS_TOPIC)]:
                 assert set(json.loads(status.data)) >= {"stage", "action", "step", "episode", "done", "reason"}
-            for twist in published["/cmd_vel"]:
+            for twist in published[resolved(topics.CMD_VEL_TOPIC)]:
                 assert all(math.isfinite(v) for v in (twist.linear.x, twist.angular.z))
 
         run()
-        assert published["/cmd_vel"], "the well-formed inputs made the policy act"
+        assert published[resolved(topics.CMD_VEL_TOPIC)], "the well-formed inputs made the policy act"

@@ -2,19 +2,17 @@
 from __future__ import annotations
 
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 from icl_common.core.processes import ros_environment
 from icl_instruction_node.core.parser import parse_instruction
 from icl_instruction_node.core.plan import Plan
-from ros_harness import NodeProcess
+from ros_harness import VENV_BIN, NodeProcess
 
 pytestmark = pytest.mark.ros
 
-ICL = str(Path(sys.executable).parent / "icl")
+ICL = str(VENV_BIN / "icl")
 PAPER_EXAMPLE = "Find the bread, take it, go to the fridge, and place the bread inside."
 
 
@@ -45,6 +43,32 @@ def test_no_instruction_node_is_a_clear_error(ros_domain: int) -> None:
     result = instruct(ros_domain, "find the bread", "--timeout", "1")
     assert result.returncode == 3
     assert "no instruction node on /instruction" in result.stderr and "after 1 s" in result.stderr
+
+
+def test_namespace_reaches_the_instruction_node_of_a_namespaced_robot(ros_domain: int) -> None:
+    with NodeProcess("instruction_node", ros_domain, ["--ros-args", "-r", "__ns:=/r1"]) as node:
+        result = instruct(ros_domain, "find the bread", "--namespace", "/r1")
+        assert result.returncode == 0, result.stderr + node.log()
+        assert Plan.from_json(result.stdout) == parse_instruction("find the bread")
+        assert instruct(ros_domain, "find the bowl", "--namespace", "r1", "--stages").stdout == "find the bowl\n"
+        root = instruct(ros_domain, "find the bread", "--timeout", "1")
+        assert root.returncode == 3, "nothing answers in the root namespace"
+        assert "no instruction node on /instruction / /instruction/stages / /instruction/error" in root.stderr
+
+
+@pytest.mark.parametrize(("namespace", "reason"), [
+    ("/r1/", "must not end with a '/', unless only a '/'"),
+    ("/r 1", "must not contain characters other than alphanumerics, '_', or '/'"),
+    ("/1r", "must not have a token that starts with a number"),
+])
+def test_bad_namespace_is_a_usage_error(namespace: str, reason: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_bringup.ros.instruct import main
+
+    with pytest.raises(SystemExit) as exited:
+        main(["find the bread", "--namespace", namespace])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --namespace: bad namespace {namespace!r}: namespace {reason}" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("timeout", ["0", "-1", "soon"])

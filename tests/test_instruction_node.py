@@ -6,6 +6,7 @@ import json
 import pytest
 from std_msgs.msg import String
 
+from icl_common.core import topics
 from icl_instruction_node.core.parser import MAX_LENGTH, parse_instruction
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS
 from ros_harness import NodeProcess, TestClient
@@ -30,13 +31,14 @@ BAD_INPUTS = {
 class Topics:
     """The test's end of the node's three topics, collecting what arrives."""
 
-    def __init__(self, client: TestClient, prefix: str = "/instruction"):
+    def __init__(self, client: TestClient, instruction: str = topics.INSTRUCTION_TOPIC,
+                 stages: str = topics.STAGES_TOPIC, error: str = topics.INSTRUCTION_ERROR_TOPIC):
         self.client = client
         self.plans: list[dict] = []
         self.errors: list[dict] = []
-        self.publisher = client.node.create_publisher(String, prefix, COMMAND_QOS)
-        self.collect(f"{prefix}/error", self.errors)
-        self.collect(f"{prefix}/stages", self.plans)
+        self.publisher = client.node.create_publisher(String, instruction, COMMAND_QOS)
+        self.collect(error, self.errors)
+        self.collect(stages, self.plans)
 
     def collect(self, topic: str, into: list[dict]) -> None:
         """Append the JSON messages of ``topic`` (including the latched one) to ``into``."""
@@ -50,28 +52,28 @@ class Topics:
 
 def test_plan_is_latched_and_bad_input_gives_errors(ros_domain: int, ros_client: TestClient) -> None:
     with NodeProcess("instruction_node", ros_domain) as node:
-        topics = Topics(ros_client)
-        topics.send(PAPER_EXAMPLE)
-        ros_client.spin_until(lambda: topics.plans, TIMEOUT, "the plan")
-        assert topics.plans[-1] == parse_instruction(PAPER_EXAMPLE).to_dict()
+        endpoints = Topics(ros_client)
+        endpoints.send(PAPER_EXAMPLE)
+        ros_client.spin_until(lambda: endpoints.plans, TIMEOUT, "the plan")
+        assert endpoints.plans[-1] == parse_instruction(PAPER_EXAMPLE).to_dict()
 
         for text, message in BAD_INPUTS.items():
-            topics.send(text)
+            endpoints.send(text)
             echoed = text[:MAX_LENGTH]  # an error quotes at most MAX_LENGTH characters of the instruction
-            ros_client.spin_until(lambda: any(e["text"] == echoed for e in topics.errors), TIMEOUT, f"error for {text!r}")
-            error = next(e for e in topics.errors if e["text"] == echoed)
+            ros_client.spin_until(lambda: any(e["text"] == echoed for e in endpoints.errors), TIMEOUT, f"error for {text!r}")
+            error = next(e for e in endpoints.errors if e["text"] == echoed)
             assert message in error["error"]
             assert node.alive()
-        assert len(topics.plans) == 1  # nothing on /instruction/stages for bad input
+        assert len(endpoints.plans) == 1  # nothing on /instruction/stages for bad input
 
         late: list[dict] = []  # a subscriber that joins after everything gets the last good plan
-        topics.collect("/instruction/stages", late)
+        endpoints.collect(topics.STAGES_TOPIC, late)
         ros_client.spin_until(lambda: late, TIMEOUT, "the latched plan")
         assert late == [parse_instruction(PAPER_EXAMPLE).to_dict()]
 
-        topics.send("find the mug, take it")  # still answers after bad input
-        ros_client.spin_until(lambda: len(topics.plans) == 2, TIMEOUT, "the second plan")
-        assert topics.plans[-1]["stages"] == ["find the mug", "find the mug, take it"]
+        endpoints.send("find the mug, take it")  # still answers after bad input
+        ros_client.spin_until(lambda: len(endpoints.plans) == 2, TIMEOUT, "the second plan")
+        assert endpoints.plans[-1]["stages"] == ["find the mug", "find the mug, take it"]
         assert "config:" in node.log() and "rejected" in node.log()
 
 
@@ -79,13 +81,13 @@ def test_topics_are_parameters(ros_domain: int, ros_client: TestClient) -> None:
     args = ["--ros-args", "-p", "instruction_topic:=/robot", "-p", "stages_topic:=/robot/stages"]
     args += ["-p", "error_topic:=/robot/error"]
     with NodeProcess("instruction_node", ros_domain, args):
-        topics = Topics(ros_client, prefix="/robot")
-        topics.send("go to the sink")
-        ros_client.spin_until(lambda: topics.plans, TIMEOUT, "the plan on /robot/stages")
-        assert topics.plans[0]["subtasks"] == [{"verb": "goto", "object": "sink", "receptacle": None, "relation": None}]
-        topics.send("slice it")
-        ros_client.spin_until(lambda: topics.errors, TIMEOUT, "the error on /robot/error")
-        assert "unsupported verb 'slice'" in topics.errors[0]["error"]
+        endpoints = Topics(ros_client, "/robot", "/robot/stages", "/robot/error")
+        endpoints.send("go to the sink")
+        ros_client.spin_until(lambda: endpoints.plans, TIMEOUT, "the plan on /robot/stages")
+        assert endpoints.plans[0]["subtasks"] == [{"verb": "goto", "object": "sink", "receptacle": None, "relation": None}]
+        endpoints.send("slice it")
+        ros_client.spin_until(lambda: endpoints.errors, TIMEOUT, "the error on /robot/error")
+        assert "unsupported verb 'slice'" in endpoints.errors[0]["error"]
 
 
 @pytest.mark.parametrize(("command", "parameter", "named"), [

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+
+from icl_common.core.processes import VENV_BIN
 
 from icl_instruction_node.core.parse_cli import main
 from icl_instruction_node.core.plan import Find, Plan
@@ -37,7 +38,7 @@ def test_unparsable_exits_1_with_the_message_on_stderr(capsys: pytest.CaptureFix
 
 
 def test_icl_parse_runs_from_the_dispatcher() -> None:
-    icl = Path(sys.executable).parent / "icl"
+    icl = VENV_BIN / "icl"
     result = subprocess.run([str(icl), "parse", "find", "the", "mug"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert Plan.from_json(result.stdout).subtasks == (Find("mug"),)

@@ -11,6 +11,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from icl_common.core import topics
 from icl_common.ros.nodes import LATCHED_QOS
 from icl_sim_node.core.sim_state import SimState
 from policy_fixtures import TINY_SIM_SEED, last_status, paper_plan_json, ros_args, start_graph, states_of
@@ -52,7 +53,7 @@ def test_hundreds_of_malformed_frames_are_skipped_and_good_ones_still_acted_on(r
     with NodeProcess("sim_node", ros_domain, SIM_ARGS), \
             NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=10_000)) as policy:
         received, plan_pub = start_graph(ros_client)
-        camera = ros_client.node.create_publisher(Image, "/camera/image_raw", LATCHED_QOS)  # as the sim's
+        camera = ros_client.node.create_publisher(Image, topics.CAMERA_TOPIC, LATCHED_QOS)  # as the sim's
         wait_for_subscribers(ros_client, plan_pub, count=2)
         wait_for_subscribers(ros_client, camera, count=1)  # the policy
         plan_pub.publish(String(data=paper_plan_json()))
@@ -99,7 +100,7 @@ def test_sim_reset_mid_episode_starts_a_new_episode_without_doubled_actions(ros_
     with NodeProcess("sim_node", ros_domain, SIM_ARGS), \
             NodeProcess("policy_node", ros_domain, ros_args(checkpoint=tiny_checkpoint, max_steps=25)):
         received, plan_pub = start_graph(ros_client)
-        reset = ros_client.node.create_client(Trigger, "/sim/reset")
+        reset = ros_client.node.create_client(Trigger, topics.SIM_RESET_SERVICE)
         wait_for_subscribers(ros_client, plan_pub, count=2)
         plan_pub.publish(String(data=paper_plan_json()))
         ros_client.spin_until(lambda: last_status(received).get("step", 0) >= 5, 60, "five decisions")
@@ -132,3 +133,20 @@ def test_policy_resumes_on_the_first_frame_of_a_restarted_sim(ros_domain, ros_cl
             assert new_sim_actions()[0].step < 10, "the new sim counts from 1: these are its first actions"
         assert policy.alive()
         assert "sim restart" in policy.log()
+
+
+@pytest.mark.parametrize("how", ["-p", "--params-file"])
+def test_an_empty_checkpoint_parameter_means_the_shipped_model(ros_domain, tmp_path, how):
+    """``config/policy.yaml`` (the launch file's policy parameters) holds ``checkpoint: ""``."""
+    from icl_policy_node.ros.policy_node import PolicyNode
+    from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
+    from ros_harness import node_in_process
+
+    if how == "-p":
+        args = ("-p", "checkpoint:=''")
+    else:
+        (tmp_path / "policy.yaml").write_text('icl_policy:\n  ros__parameters:\n    checkpoint: ""\n')
+        args = ("--params-file", str(tmp_path / "policy.yaml"))
+    with node_in_process(ros_domain, lambda context: PolicyNode(context=context), *args) as node:
+        assert node.config.checkpoint == ""
+        assert node.watcher.path == shipped_checkpoint_path() and node.watcher.loads == 1 and node.watcher.policy

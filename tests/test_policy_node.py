@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import array
+import json
 import math
 
 import numpy as np
@@ -195,6 +196,44 @@ def test_checkpoint_watcher_reports_each_bad_version_once_and_keeps_the_last_goo
     assert not outcome.loaded and "corrupt" in outcome.message and watcher.policy is good
 
 
+
+def test_the_policys_short_path_gives_the_full_networks_q_values() -> None:
+    """Policy.act (text features cached per text, channels-last encoder on one image) against the
+    whole MDQN run the training way (FrozenEncoder.encode, then network(features, tokens))."""
+    import torch
+
+    from icl_instruction_node.core.parser import PAPER_PLAN
+    from icl_policy_node.core.encoders import build_encoder
+    from icl_policy_node.core.policy import Policy
+    from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
+
+    policy = Policy.from_checkpoint(shipped_checkpoint_path(), device="cpu")
+    encoder = build_encoder(policy.checkpoint.encoder_name, policy.checkpoint.encoder_state)
+    frames = np.random.default_rng(1).integers(0, 256, (6, 128, 128, 3), dtype=np.uint8)
+    for plan in (PAPER_PLAN, PAPER_PLAN.stage(0), PAPER_PLAN.stage(1)):
+        tokens = torch.from_numpy(np.asarray(policy.vocabulary.encode(plan.model_text, policy.config.max_tokens))[None])
+        for frame in frames:
+            action, q_values = policy.act(frame, plan)
+            with torch.no_grad():
+                full = policy.network(torch.from_numpy(encoder.encode(frame[None])), tokens)[0, :plan.n_actions]
+            assert action == int(full.argmax()) and np.allclose(q_values, full.numpy(), atol=1e-5)
+
+
+def test_the_policy_keeps_the_text_features_of_the_newest_texts_only() -> None:
+    from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE
+    from icl_policy_node.core.policy import TEXT_CACHE_SIZE, Policy
+    from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
+
+    policy = Policy.from_checkpoint(shipped_checkpoint_path(), device="cpu")
+    plans = [Plan("x", (Find(a), Pick(b))) for a in ALL_OBJECTS for b in PICKABLE][:TEXT_CACHE_SIZE + 10]
+    first = policy.text_features(plans[0])
+    assert policy.text_features(plans[0]) is first, "cached per text"
+    for plan in plans[1:]:
+        policy.text_features(plan)
+    assert len(policy._text_features) == TEXT_CACHE_SIZE and plans[0].model_text not in policy._text_features
+    assert policy.text_features(plans[-1]) is policy._text_features[plans[-1].model_text]
+
+
 # --- the node, in its own process, against a real sim node ----------------------------------
 
 
@@ -250,3 +289,51 @@ def test_chosen_stage_runs_and_shutdown_leaves_a_zero_twist(ros_domain, ros_clie
         assert policy.stop(signal.SIGINT) == 0
         ros_client.spin_until(lambda: len(received["twists"]) > count and received["twists"][-1].linear.x == 0.0
                               and received["twists"][-1].angular.z == 0.0, 10, "the zero Twist of the shutdown")
+
+
+@pytest.mark.ros
+def test_a_frame_before_its_document_is_decided_early_once_and_the_document_only_sends(ros_domain: int) -> None:
+    """Sim mode: the sim sends a frame before its document, so the node decides on the frame while
+    the document is on its way and only sends the command when it comes (docs/ros.md, "Latency")."""
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+
+    from icl_instruction_node.core.parser import PAPER_PLAN
+    from icl_policy_node.core.policy import Policy
+    from icl_policy_node.ros.policy_node import PolicyNode
+    from ros_harness import capture_publishers, node_in_process
+
+    stage = PAPER_PLAN.stage(0)
+
+    def frame(sec: int, value: int) -> Image:
+        message = Image(**image_fields(np.full((128, 128, 3), value, np.uint8)))
+        message.header.stamp.sec = sec
+        return message
+
+    def document(step: int, sec: int, plan: Plan = stage) -> String:
+        task = TaskStatus(plan, -1, 0)
+        return String(data=SimState(step, "action" if step > 1 else "reset", 1, stamp=(sec, 0), task=task).to_json())
+
+    with node_in_process(ros_domain, PolicyNode) as node:
+        published = capture_publishers(node)
+        acts: list[int] = []
+        policy = node.watcher.policy
+        policy.act = lambda image, plan: (acts.append(int(image[0, 0, 0])), Policy.act(policy, image, plan))[1]
+        node._on_plan(String(data=stage.to_json()))
+        node._on_image(frame(1, 30))
+        assert acts == [30] and not published["/cmd_vel"], "decided on arrival, sent with the document"
+        node._on_state(document(1, 1))
+        assert acts == [30] and len(published["/cmd_vel"]) == 1
+        for value in (60, 90, 120):  # a flood of frames before the answer: one early decision
+            node._on_image(frame(10 + value, value))
+        node._on_state(document(2, 70))
+        assert acts == [30, 60] and len(published["/cmd_vel"]) == 2
+        expected, _ = Policy.act(policy, np.full((128, 128, 3), 60, np.uint8), stage)
+        assert json.loads(published["/policy/status"][-1].data)["action"] == expected
+        node._on_image(frame(300, 7))  # decided early for the stage plan in force ...
+        node._on_plan(String(data=PAPER_PLAN.to_json()))  # ... which then changes
+        node._on_state(document(3, 300, PAPER_PLAN))
+        assert acts == [30, 60, 7, 7], "a decision for another stage plan is not used"
+        node._on_state(document(4, 400, PAPER_PLAN))
+        node._on_image(frame(400, 9))  # a frame after its document: decided and sent at once
+        assert acts == [30, 60, 7, 7, 9] and len(published["/cmd_vel"]) == 4

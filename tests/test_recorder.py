@@ -13,7 +13,8 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from icl_bringup.ros.mcap_io import DEFINITION_SEPARATOR, RecordingWriter, WriterOptions, iter_records, message_definition
+from icl_bringup.ros.mcap_io import (DEFINITION_SEPARATOR, RecordingWriter, WriterOptions, iter_records, message_definition,
+                                     parse_offered_qos, type_hash)
 
 pytestmark = pytest.mark.ros
 
@@ -90,8 +91,12 @@ def test_recorder_refuses_a_symlink_planted_between_its_check_and_the_open(
     (["-o", "{tmp}/run.mcap", "--discovery-period", "nan"], "--discovery-period must be positive, got nan"),
     (["-o", "{tmp}/run.mcap", "--compression", "gzip"], "invalid choice: 'gzip'"),
     (["-o", "{tmp}/run.mcap", "--chunk-size", "big"], "invalid int value: 'big'"),
-    ([], "the following arguments are required: -o/--output"),
+    ([], "one of the arguments -o/--output --bag is required"),
     (["-o", "{tmp}/" + "x" * 300 + ".mcap"], "File name too long"),
+    (["-o", "{tmp}/run.mcap", "--bag", "{tmp}/run"], "argument --bag: not allowed with argument -o/--output"),
+    (["--bag", "{tmp}/no/such/folder/run"], "output folder {tmp}/no/such/folder does not exist"),
+    (["--bag", "{tmp}/" + "x" * 300], "File name too long"),
+    (["--bag", "{tmp}/run", "bad topic!"], "not a topic name: bad topic! (Invalid topic name: topic name must not contain"),
 ])
 def test_bad_recorder_options_exit_2_naming_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                        options: list[str], named: str) -> None:
@@ -174,6 +179,12 @@ def test_recorded_session_reads_back_with_the_mcap_ros2_decoder(ros_domain: int,
         assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
         assert {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()} == SIM_TOPICS
+        # rosbag2's channel metadata (the publishers' offers, the type hash) and metadata record
+        offers = {c.topic: parse_offered_qos(c.metadata["offered_qos_profiles"]) for c in summary.channels.values()}
+        assert {offers[topic][0].durability.name for topic in ("/sim/state", "/instruction/stages")} == {"TRANSIENT_LOCAL"}
+        assert offers["/cmd_vel"][0].durability.name == "VOLATILE" and all(len(o) >= 1 for o in offers.values())
+        assert all(c.metadata["topic_type_hash"] == type_hash(SIM_TOPICS[c.topic]) != "" for c in summary.channels.values())
+        assert [record.name for record in reader.iter_metadata()] == ["rosbag2"]
         decoded = list(reader.iter_decoded_messages(log_time_order=False))
     counts = {topic: sum(1 for _, c, _, _ in decoded if c.topic == topic) for topic in SIM_TOPICS if topic != "/sim/state"}
     assert counts == {"/camera/image_raw": TURNS + 1, "/odom": TURNS + 1, "/cmd_vel": TURNS, "/instruction/stages": 1}
@@ -207,7 +218,8 @@ def test_a_sigkilled_recording_keeps_every_closed_chunk(ros_domain: int, ros_cli
                     decoded.setdefault(channel.topic, []).append(decode(record.data))
         except McapError:
             pass  # the reader reached the unfinished end of the file
-    assert set(decoded) == set(SIM_TOPICS), "--all records every topic but /rosout and /parameter_events"
+    assert set(decoded) == set(SIM_TOPICS) | {"/camera/camera_info"}, \
+        "--all records every topic but /rosout and /parameter_events"
     _check_states([json.loads(m.data) for m in decoded["/sim/state"]])
     assert len(decoded["/camera/image_raw"]) == TURNS + 1
 

@@ -1,7 +1,6 @@
 """The sim node: its rclpy-free logic (Twist mapping, integrator, session) and the node on real ROS."""
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -83,14 +82,6 @@ def test_bad_config_values_are_named() -> None:
         SimNodeConfig(reward=RewardConfig(scaling="cubic"))
 
 
-def test_sim_yaml_sets_exactly_the_config_fields() -> None:
-    parameters = yaml.safe_load(SIM_YAML.read_text())["icl_sim"]["ros__parameters"]
-    assert set(parameters) == {field.name for field in dataclasses.fields(SimNodeConfig)}
-    values = {name: tuple(value) if isinstance(value, list) else value for name, value in parameters.items()}
-    values["reward"] = RewardConfig(**parameters["reward"])
-    assert SimNodeConfig(**values) == SimNodeConfig()
-
-
 # --- the session (no ROS) ------------------------------------------------------------------
 @pytest.fixture
 def session() -> SimSession:
@@ -163,7 +154,7 @@ def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:
     ("reward.stage_rewards:=[5,10,15,20]", "'reward.stage_rewards' to '[5, 10, 15, 20]' of type 'INTEGER_ARRAY', expecting type 'DOUBLE_ARRAY'"),
     ("reward.scaling:=cubic", "unknown reward scaling 'cubic'"),
     ("start_set:=test", "unknown start set 'test'"),
-    ("image_size:=8", "image_size 8 is not allowed; allowed: an int in 16..1024"),
+    ("image_size:=8", "Parameter image_size out of range. Min: 16, Max: 1024, value: 8"),
 ])
 def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_domain: int, parameter: str, named: str) -> None:
     import subprocess
@@ -211,7 +202,7 @@ def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, 
     from ros_harness import NodeProcess, connect_sim
 
     params = yaml.safe_load(SIM_YAML.read_text())
-    params["icl_sim"]["ros__parameters"].update(layout="tiny", image_size=48, seed=5)
+    params["/**"]["ros__parameters"].update(layout="tiny", image_size=48, seed=5)
     params_file = tmp_path / "sim.yaml"
     params_file.write_text(yaml.safe_dump(params))
     with NodeProcess("sim_node", ros_domain, ["--ros-args", "--params-file", str(params_file)]) as sim:
@@ -222,7 +213,7 @@ def test_sim_node_publishes_moves_grips_and_resets(ros_domain: int, ros_client, 
 
         frame = images[0]
         assert (frame.height, frame.width, frame.encoding, frame.step, len(frame.data)) == (48, 48, "rgb8", 144, 48 * 48 * 3)
-        assert frame.header.frame_id == "camera"
+        assert frame.header.frame_id == "camera_optical_frame"
         assert (odoms[0].header.frame_id, odoms[0].child_frame_id) == ("odom", "base_link")
         first = SimState.from_json(states[0].data)
         assert first.event == "reset" and first.ground_truth["layout"] == "tiny"

@@ -10,7 +10,7 @@ import pytest
 from std_msgs.msg import String
 
 from icl_instruction_node.core.parser import parse_instruction
-from icl_common.core.topics import TRAINING_TASK_TOPIC
+from icl_common.core import topics
 from icl_common.ros.nodes import LATCHED_QOS
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.policy import Policy
@@ -35,14 +35,15 @@ def progress_of(messages: list) -> list[dict]:
 @pytest.mark.slow
 def test_ros_backend_trains_against_a_sim_node_from_the_latched_plan(ros_domain, ros_client, tmp_path):
     plan = parse_instruction("find the bread, take it")
-    plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+    plans = ros_client.node.create_publisher(String, topics.STAGES_TOPIC, LATCHED_QOS)
     plans.publish(String(data=plan.to_json()))
-    progress = collect(ros_client, String, "/training/progress")
-    requests, states = collect(ros_client, String, TRAINING_TASK_TOPIC), collect(ros_client, String, "/sim/state")
+    progress = collect(ros_client, String, topics.TRAINING_PROGRESS_TOPIC)
+    requests = collect(ros_client, String, topics.TRAINING_TASK_TOPIC)
+    states = collect(ros_client, String, topics.SIM_STATE_TOPIC)
     reward = dataclasses.replace(SHAPED_REWARD, step_penalty=-0.2)  # the sim's own pays -0.05 a step
     args = trainer_args(tmp_path / "run", backend="ros", instruction_from_topic=True,
                         **{"reward.step_penalty": reward.step_penalty})
-    with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TRAINING_TASK_TOPIC)), \
+    with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=topics.TRAINING_TASK_TOPIC)), \
             NodeProcess("trainer", ros_domain, args) as trainer:
         ros_client.spin_until(lambda: not trainer.alive(), 150, "the trainer to finish")
         ros_client.spin_for(0.5)
@@ -74,12 +75,17 @@ def test_ros_backend_trains_against_a_sim_node_from_the_latched_plan(ros_domain,
 
 @pytest.mark.slow
 def test_inprocess_backend_publishes_progress_and_writes_the_same_checkpoints(ros_domain, ros_client, tmp_path):
-    progress = collect(ros_client, String, "/training/progress")
-    plans = ros_client.node.create_publisher(String, "/instruction/stages", LATCHED_QOS)
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    progress = collect(ros_client, String, topics.TRAINING_PROGRESS_TOPIC)
+    every_line = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    rosout = collect(ros_client, Log, "/rosout", every_line)  # rcl's absolute log topic
+    plans = ros_client.node.create_publisher(String, topics.STAGES_TOPIC, LATCHED_QOS)
     args = trainer_args(tmp_path / "run", instruction_from_topic=True)
     with NodeProcess("trainer", ros_domain, args) as trainer:
         # the plan (and so the training) only once this client hears the trainer's progress
-        ros_client.spin_until(lambda: ros_client.node.count_publishers("/training/progress") == 1
+        ros_client.spin_until(lambda: ros_client.node.count_publishers(topics.TRAINING_PROGRESS_TOPIC) == 1
                               and plans.get_subscription_count() == 1, 60, "the trainer node")
         plans.publish(String(data=parse_instruction("find the bread").to_json()))
         ros_client.spin_until(lambda: not trainer.alive(), 150, "the trainer to finish")
@@ -89,17 +95,22 @@ def test_inprocess_backend_publishes_progress_and_writes_the_same_checkpoints(ro
     assert checkpoint.plan["text"] == "find the bread" and checkpoint.n_actions == 3
     documents = progress_of(progress)
     assert documents[-1]["done"] and all(d["backend"] == "inprocess" for d in documents)
+    training_loop = [m for m in rosout if m.name == "icl_trainer" and m.msg.startswith("[icl.train] ")]
+    assert any(m.msg.startswith("[icl.train] training find the bread in 1 stage(s)") and m.level == Log.INFO
+               for m in training_loop), "the training loop's Python logging reaches /rosout"
+    assert "[icl.train] training find the bread" in trainer.log(), "and the console, once"
+    assert trainer.log().count("[icl.train] training find the bread") == 1
 
 
 @pytest.mark.slow
 def test_trainer_waits_for_a_dead_sim_then_goes_on_and_never_leaves_a_broken_checkpoint(ros_domain, ros_client,
                                                                                          tmp_path):
-    progress = collect(ros_client, String, "/training/progress")
+    progress = collect(ros_client, String, topics.TRAINING_PROGRESS_TOPIC)
     run = tmp_path / "run"
     args = trainer_args(run, backend="ros", instruction="find the bread", stage_episodes=40, checkpoint_every=1,
                         answer_timeout=1.0, retry_period=0.5)
     with NodeProcess("trainer", ros_domain, args) as trainer:
-        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TRAINING_TASK_TOPIC)) as sim:
+        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=topics.TRAINING_TASK_TOPIC)) as sim:
             ros_client.spin_until(lambda: any("episode" in d for d in progress_of(progress)), 120,
                                   "the first finished episode")
             sim.stop(signal.SIGKILL)
@@ -108,7 +119,7 @@ def test_trainer_waits_for_a_dead_sim_then_goes_on_and_never_leaves_a_broken_che
         assert trainer.alive()
         for checkpoint in (run / "checkpoints").glob("*.pt"):
             load_checkpoint(checkpoint)  # every file there is complete
-        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=TRAINING_TASK_TOPIC)):
+        with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=topics.TRAINING_TASK_TOPIC)):
             ros_client.spin_until(lambda: not trainer.alive(), 120, "the trainer to finish on the new sim")
         assert trainer.process.returncode == 0, trainer.log()[-3000:]
     assert Policy.from_checkpoint(run / "checkpoints" / "model.pt").n_actions == 3
@@ -124,7 +135,7 @@ def test_bad_backend_parameter_exits_with_status_2_naming_it(ros_domain):
 
 @pytest.mark.slow
 def test_sigint_stops_training_at_the_next_episode_with_status_130(ros_domain, ros_client, tmp_path):
-    progress = collect(ros_client, String, "/training/progress")
+    progress = collect(ros_client, String, topics.TRAINING_PROGRESS_TOPIC)
     args = trainer_args(tmp_path / "run", instruction="find the bread", stage_episodes=100_000)
     with NodeProcess("trainer", ros_domain, args) as trainer:
         ros_client.spin_until(lambda: any("episode" in d for d in progress_of(progress)), 120, "training to run")

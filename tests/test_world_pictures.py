@@ -59,6 +59,5 @@ def test_demo_into_a_folder_it_cannot_make_is_a_clear_error(tmp_path: Path, caps
     blocker.write_text("")
     assert demo.main(["--layouts", "tiny", "--out", str(blocker / "demo")]) == 2
     assert capsys.readouterr().err.startswith(f"icl oracle-demo: cannot write pictures to {blocker / 'demo'}: ")
-    with pytest.raises(SystemExit):
-        demo.main(["--layouts", "moon_base"])
-    assert "invalid choice: 'moon_base'" in capsys.readouterr().err
+    assert demo.main(["--layouts", "moon_base"]) == 2
+    assert capsys.readouterr().err.startswith("icl oracle-demo: --layouts: unknown layout 'moon_base'; known: kitchen, ")

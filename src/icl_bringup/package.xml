@@ -16,6 +16,13 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rosidl_adapter</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- no rosdep key (rosdistro rosdep/python.yaml has none): mcap (the recorder's file format), rosbags (replay's QoS types); pip install -r requirements.txt -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

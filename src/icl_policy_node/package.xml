@@ -14,6 +14,13 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- no rosdep key (rosdistro rosdep/python.yaml has none): torch (python3-pytorch-pip is only a migration alias of an end-of-life rule), tensorboard (torch.utils.tensorboard), gymnasium; pip install -r requirements.txt -->
+  <!-- optional, imported only by the feature that needs it: stable-baselines3 (python3-stable-baselines3-pip; the
+       peer baseline of icl experiments), ray (no rosdep key; the suite runner's ray executor) -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

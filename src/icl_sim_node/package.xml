@@ -14,6 +14,10 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- no rosdep key (rosdistro rosdep/python.yaml has none): gymnasium; pip install -r requirements.txt -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -1,6 +1,9 @@
-# Parameters of the icl_sim node (icl_sim_node.core.sim_config.SimNodeConfig; these are its defaults).
-# Use: ros2 run icl_sim_node sim_node --ros-args --params-file src/icl_bringup/config/sim.yaml
-icl_sim:
+# Parameters of the icl_sim node: icl_sim_node.core.sim_config.SimNodeConfig, with its defaults
+# (tests/test_launch.py checks that they are exactly those). `/**` applies them to the node
+# whatever its name and namespace, so `ros2 launch icl_bringup icl.launch.py namespace:=/r1` uses
+# them too. Topic and service names are relative: they resolve inside the node's namespace.
+# Use: ros2 run icl_sim_node sim_node --ros-args --params-file <share/icl_bringup>/config/sim.yaml
+/**:
   ros__parameters:
     layout: kitchen
     image_size: 128
@@ -17,10 +20,10 @@ icl_sim:
     command_timeout_s: 0.5
     max_linear_speed: 1.0
     max_angular_speed: 6.283185307179586
-    camera_topic: /camera/image_raw
-    odom_topic: /odom
-    state_topic: /sim/state
-    cmd_vel_topic: /cmd_vel
-    stages_topic: /instruction/stages
-    gripper_service: /gripper
-    reset_service: /sim/reset
+    camera_topic: camera/image_raw
+    odom_topic: odom
+    state_topic: sim/state
+    cmd_vel_topic: cmd_vel
+    stages_topic: instruction/stages
+    gripper_service: gripper
+    reset_service: sim/reset

@@ -27,7 +27,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from icl_common.core import json_text, topics
-from icl_common.core.processes import ros_environment, stop_process
+from icl_common.core.processes import VENV_BIN, ros_environment, stop_process
 from icl_common.ros.nodes import ContextNode
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION
 from icl_instruction_node.core.plan import InstructionError, Plan
@@ -36,7 +36,6 @@ from icl_policy_node.core.commands import ACTION_NAMES
 from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, TaskStatus
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_TIMEOUT = 1, 2, 3
-VENV_BIN = Path(sys.executable).parent
 #: The package of each executable the demo starts (a colcon install keeps it in <prefix>/lib/<package>/).
 EXECUTABLE_PACKAGES = {"record": "icl_bringup", "sim_node": "icl_sim_node", "instruction_node": "icl_instruction_node",
                        "policy_node": "icl_policy_node"}
@@ -175,7 +174,8 @@ class DemoObserver(ContextNode):
         try:
             self.record.plan = Plan.from_json(msg.data)
         except InstructionError as error:
-            print(f"demo: ignoring a bad plan on {topics.STAGES_TOPIC}: {error}", file=sys.stderr)
+            print(f"demo: ignoring a bad plan on {self.node.resolve_topic_name(topics.STAGES_TOPIC)}: {error}",
+                  file=sys.stderr)
 
     def _on_error(self, msg: String) -> None:
         self.record.instruction_error = _json_object(msg.data).get("error", msg.data)
@@ -250,6 +250,8 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint_path(), help="policy checkpoint")
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder of run.mcap, the picture, logs")
     parser.add_argument("--seed", type=int, default=0, help="the sim's seed (start pose)")
+    parser.add_argument("--layout", help="the sim's layout: kitchen, galley, island, tiny or gen:SEED "
+                                         "(default: the checkpoint's)")
     parser.add_argument("--max-steps", type=int, default=200, help="the policy's step limit")
     parser.add_argument("--timeout", type=float, default=240.0, help="seconds for the whole run")
     parser.add_argument("--domain-id", type=int, default=120 + os.getpid() % 100,
@@ -257,6 +259,12 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if not args.checkpoint.is_file():
         parser.error(f"checkpoint {str(args.checkpoint)!r} does not exist")
+    if args.layout is not None:
+        from icl_sim_node.core.layouts import get_layout
+        try:
+            get_layout(args.layout)
+        except ValueError as error:
+            parser.error(f"--layout: {error}")
     if args.max_steps <= 0 or args.timeout <= 0 or not 0 <= args.domain_id <= 232:
         parser.error(f"need --max-steps > 0, --timeout > 0 and --domain-id in 0..232, got "
                      f"{args.max_steps}, {args.timeout}, {args.domain_id}")
@@ -297,7 +305,7 @@ def run_demo(args: argparse.Namespace) -> int:
     print(f"ROS domain {args.domain_id}; node logs in {out / 'logs'}")
     with NodeProcesses(args.domain_id, out / "logs") as processes:
         processes.start("record", ["-o", str(recording)])
-        processes.start("sim_node", ["--ros-args", "-p", f"seed:={args.seed}", "-p", f"layout:={trained.layout}",
+        processes.start("sim_node", ["--ros-args", "-p", f"seed:={args.seed}", "-p", f"layout:={args.layout or trained.layout}",
                                      "-p", f"image_size:={trained.image_size}"])
         processes.start("instruction_node")
         processes.start("policy_node", ["--ros-args", "-p", f"checkpoint:={args.checkpoint}",

@@ -2,8 +2,10 @@
 
 Waits (spinning, no sleeps) until an instruction node is matched on ``/instruction`` and on its
 two reply topics, publishes once, then waits for the plan whose ``text`` is this instruction or
-the error about it. Exit codes: 0 plan printed, 1 the node rejected the instruction (message on
-stderr), 2 bad arguments, 3 no instruction node answered within ``--timeout`` seconds.
+the error about it. ``--namespace /r1`` talks to the graph of a robot started in that namespace
+(``--ros-args -r __ns:=/r1``): relative topic names resolve under it, as the nodes' own do.
+Exit codes: 0 plan printed, 1 the node rejected the instruction (message on stderr), 2 bad
+arguments, 3 no instruction node answered within ``--timeout`` seconds.
 """
 from __future__ import annotations
 
@@ -14,7 +16,9 @@ import time
 from dataclasses import dataclass
 from typing import Sequence
 
-from rclpy.exceptions import InvalidTopicNameException
+from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
+from rclpy.expand_topic_name import expand_topic_name
+from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
 
@@ -67,6 +71,17 @@ def _topic_name(value: str) -> str:
     return value
 
 
+def _namespace(value: str) -> str:
+    """argparse type of ``--namespace``: a valid ROS 2 namespace (a leading ``/`` is added, as for a node)."""
+    namespace = value if value.startswith("/") else f"/{value}"
+    try:
+        validate_namespace(namespace)
+    except InvalidNamespaceException as error:
+        reason = str(error).splitlines()[0].removeprefix("Invalid namespace: ").rstrip(":")
+        raise argparse.ArgumentTypeError(f"bad namespace {value!r}: {reason}") from error
+    return namespace
+
+
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     topics = InstructionNodeConfig()
     parser = argparse.ArgumentParser(
@@ -77,6 +92,8 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--instruction-topic", type=_topic_name, default=topics.instruction_topic)
     parser.add_argument("--stages-topic", type=_topic_name, default=topics.stages_topic)
     parser.add_argument("--error-topic", type=_topic_name, default=topics.error_topic)
+    parser.add_argument("--namespace", type=_namespace, default="/",
+                        help="namespace of the instruction node; relative topic names resolve under it (default /)")
     add_output_options(parser)
     return parser.parse_args(argv)
 
@@ -89,9 +106,13 @@ class InstructClient(ContextNode):
         super().__init__(f"icl_instruct_{os.getpid()}")
         self.instruction = args.instruction
         self.reply = Reply()
-        self.publisher = self.node.create_publisher(String, args.instruction_topic, COMMAND_QOS)
-        self.plans = self.node.create_subscription(String, args.stages_topic, self._on_plan, LATCHED_QOS)
-        self.errors = self.node.create_subscription(String, args.error_topic, self._on_error, LATCHED_QOS)
+        #: the three topics resolved in ``--namespace`` (this node itself stays in the root namespace)
+        self.topics = tuple(expand_topic_name(topic, self.node.get_name(), args.namespace)
+                            for topic in (args.instruction_topic, args.stages_topic, args.error_topic))
+        instruction_topic, stages_topic, error_topic = self.topics
+        self.publisher = self.node.create_publisher(String, instruction_topic, COMMAND_QOS)
+        self.plans = self.node.create_subscription(String, stages_topic, self._on_plan, LATCHED_QOS)
+        self.errors = self.node.create_subscription(String, error_topic, self._on_error, LATCHED_QOS)
 
     def _on_plan(self, message: String) -> None:
         try:
@@ -132,7 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             client.spin_until(client.connected, args.timeout, "an instruction node")
         except TimeoutError:
             print(
-                f"error: no instruction node on {args.instruction_topic} / {args.stages_topic} / {args.error_topic} "
+                f"error: no instruction node on {' / '.join(client.topics)} "
                 f"after {args.timeout:g} s; start one with 'icl instruction' "
                 f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})",
                 file=sys.stderr,

@@ -1,9 +1,14 @@
-"""``icl record`` / ``ros2 run icl_bringup record``: record ROS 2 topics to an MCAP file.
+"""``icl record`` / ``ros2 run icl_bringup record``: record ROS 2 topics to an MCAP file or a
+rosbag2 bag folder (``--bag DIR``: ``DIR/DIR_0.mcap`` and ``metadata.yaml``, as ``ros2 bag record
+-s mcap -o DIR`` makes it).
 
-Topics are found by name: the recorder polls the graph (``get_topic_names_and_types``) and
-subscribes, with raw CDR delivery, to each wanted topic once it has a publisher, also when it
-appears later. The subscription matches what the publishers offer (transient-local if they all
-are, best-effort if any is). See :mod:`icl_bringup.ros.mcap_io` for the file layout and crash safety.
+Topics are found by name (relative names resolve in the recorder's namespace): the recorder polls
+the graph (``get_topic_names_and_types``) and subscribes, with raw CDR delivery, to each wanted
+topic once it has a publisher, also when it appears later. As ``ros2 bag record``, the
+subscription adapts to what the publishers offer (reliable only if they all are, so a best-effort
+camera is recorded too; transient-local only if they all are, so a latched plan is), and the
+channel keeps every publisher's offered QoS and the type hash. See
+:mod:`icl_bringup.ros.mcap_io` for the file layout and crash safety.
 """
 from __future__ import annotations
 
@@ -11,34 +16,51 @@ import argparse
 import functools
 import sys
 import time
+from enum import Enum
 from pathlib import Path
 from typing import Sequence
 
 from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rclpy.validate_topic_name import validate_topic_name
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions, message_class
+from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions, message_class, type_hash
 from icl_common.core.log_text import clip
-from icl_common.ros.nodes import run_node, without_ros_args
+from icl_common.ros.nodes import matching_qos, run_node, without_ros_args
 from icl_common.core.topics import DESIGN_TOPICS
 
 #: The topics of the DESIGN.md graph (recorded when no topic is named).
 DEFAULT_TOPICS: tuple[str, ...] = DESIGN_TOPICS
 #: Topics of the ROS infrastructure, left out by ``--all``.
 INFRASTRUCTURE_TOPICS = frozenset({"/rosout", "/parameter_events"})
+#: Messages each recording subscription queues (rosbag2's default depth).
+RECORD_QUEUE_DEPTH = 100
 
 
-def _subscription_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
-    """A QoS that matches every offered profile and keeps what the strictest of them keeps."""
-    transient = all(profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for profile in offered)
-    reliable = all(profile.reliability == ReliabilityPolicy.RELIABLE for profile in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=100,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
-    )
+def _qos_time(duration: Duration) -> QosTime:
+    return QosTime(*divmod(duration.nanoseconds, 10**9))
+
+
+def _enum(kind: type[Enum], value: int) -> Enum:
+    """``kind(value)``, or its UNKNOWN member for a value it does not have."""
+    try:
+        return kind(int(value))
+    except ValueError:
+        return kind.UNKNOWN
+
+
+def offered_qos(profile: QoSProfile) -> Qos:
+    """A publisher's offered QoS as rosbag2 records it (its policies' rmw numbers, durations in
+    sec/nsec; DDS does not tell the history, so that is ``unknown``, depth 0, as in ros2 bag)."""
+    return Qos(_enum(QosHistory, profile.history), profile.depth, _enum(QosReliability, profile.reliability),
+               _enum(QosDurability, profile.durability), _qos_time(profile.deadline), _qos_time(profile.lifespan),
+               _enum(QosLiveliness, profile.liveliness), _qos_time(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
 
 
 class RecorderNode(Node):
@@ -48,14 +70,14 @@ class RecorderNode(Node):
                  flush_interval: float, context: Context | None = None):
         super().__init__("icl_recorder", context=context)
         self.writer = writer
-        self.wanted = tuple(topics)
+        self.wanted = tuple(self.resolve_topic_name(topic) for topic in topics)
         self.record_all = record_all
         self._recorded: dict[str, object] = {}
         self.create_timer(discovery_period, self._discover)
         self.create_timer(flush_interval, self.writer.flush)
         self._discover()
         what = "all topics" if record_all else ", ".join(self.wanted)
-        self.get_logger().info(f"recording {what} to {writer.path}")
+        self.get_logger().info(f"recording {what} to {writer.bag_folder or writer.path}")
 
     def _wanted(self, topic: str) -> bool:
         return topic not in INFRASTRUCTURE_TOPICS if self.record_all else topic in self.wanted
@@ -69,22 +91,40 @@ class RecorderNode(Node):
                 continue  # only subscribers so far: wait to see what the publishers offer
             if len(types) > 1:
                 self.get_logger().warning(f"topic {topic} has several types {types}; recording {types[0]}")
-            self._subscribe(topic, types[0], [info.qos_profile for info in publishers])
+            self._subscribe(topic, types[0], publishers)
 
-    def _subscribe(self, topic: str, type_name: str, offered: Sequence[QoSProfile]) -> None:
+    def _subscribe(self, topic: str, type_name: str, publishers: Sequence[TopicEndpointInfo]) -> None:
+        offers = [info.qos_profile for info in publishers]
         try:
             msg_type = message_class(type_name)
-            qos = _subscription_qos(offered)
-            durability = "transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
-            self.writer.add_topic(topic, type_name, durability)
+            qos = matching_qos(offers, RECORD_QUEUE_DEPTH)  # rosbag2's adapt_request_to_offers rule
+            self.writer.add_topic(topic, type_name, [offered_qos(offer) for offer in offers],
+                                  self._type_hash(topic, type_name, publishers))
         except (ValueError, FileNotFoundError) as error:
             self.get_logger().error(f"cannot record {topic}: {clip(str(error))}")
             self._recorded[topic] = None  # do not retry every period
             return
+        if len({(offer.reliability, offer.durability) for offer in offers}) > 1:
+            self.get_logger().warning(f"the publishers of {topic} offer different QoS; subscribed "
+                                      f"{qos.reliability.name.lower()}, {qos.durability.name.lower()} to match them all")
         self._recorded[topic] = self.create_subscription(
             msg_type, topic, functools.partial(self._on_message, topic), qos, raw=True
         )
         self.get_logger().info(f"subscribed to {topic} [{type_name}]")
+
+    def _type_hash(self, topic: str, type_name: str, publishers: Sequence[TopicEndpointInfo]) -> str:
+        """The type hash the publishers announce (as ros2 bag records it), or the installed type's
+        when they announce none or several; a publisher whose type differs from the installed one
+        (whose definition the recording holds) is warned about."""
+        installed = type_hash(type_name)
+        announced = {str(info.topic_type_hash) for info in publishers} - {""}
+        if len(announced) != 1 or not next(iter(announced)).startswith("RIHS01_"):
+            return installed
+        (hash_string,) = announced
+        if installed and hash_string != installed:
+            self.get_logger().warning(f"the publishers of {topic} announce type hash {hash_string}, the installed "
+                                      f"{type_name} is {installed}: the recorded definition may not match their data")
+        return hash_string
 
     def _on_message(self, topic: str, cdr: bytes, info: dict) -> None:
         self.writer.write(topic, cdr, time.time_ns(), info.get("source_timestamp"))
@@ -92,9 +132,13 @@ class RecorderNode(Node):
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     """The recorder's command line; ROS arguments in ``argv`` are checked and left out."""
-    parser = argparse.ArgumentParser(prog="icl record", description="Record ROS 2 topics to an MCAP file (profile ros2, CDR).")
+    parser = argparse.ArgumentParser(prog="icl record",
+                                     description="Record ROS 2 topics to an MCAP file or a rosbag2 bag folder (profile ros2, CDR).")
     parser.add_argument("topics", nargs="*", help=f"topics to record (default: {' '.join(DEFAULT_TOPICS)})")
-    parser.add_argument("-o", "--output", required=True, type=Path, help="MCAP file to write (must not exist)")
+    output = parser.add_mutually_exclusive_group(required=True)
+    output.add_argument("-o", "--output", type=Path, help="MCAP file to write (must not exist)")
+    output.add_argument("--bag", type=Path, metavar="DIR",
+                        help="bag folder to create (must not exist): DIR/DIR_0.mcap and metadata.yaml, as ros2 bag record -s mcap -o DIR")
     parser.add_argument("-a", "--all", action="store_true", help="record every topic except /rosout and /parameter_events")
     parser.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd", help="chunk compression (default zstd)")
     parser.add_argument("--chunk-size", type=int, default=1024 * 1024, help="bytes of messages per chunk (default 1 MiB)")
@@ -105,13 +149,21 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     except ValueError as error:
         parser.error(str(error))
     args = parser.parse_args(own_argv)
+    target, what = (args.output, "output file") if args.output is not None else (args.bag, "bag folder")
     try:
-        if args.output.exists() or args.output.is_symlink():
-            parser.error(f"output file {args.output} exists; choose a new name")
-        if not args.output.parent.is_dir():
-            parser.error(f"output folder {args.output.parent} does not exist; create it or choose another -o")
+        if target.exists() or target.is_symlink():
+            parser.error(f"{what} {target} exists; choose a new name")
+        if not target.parent.is_dir():
+            parser.error(f"output folder {target.parent} does not exist; create it or choose another name")
     except OSError as error:  # e.g. a name too long for the file system
-        parser.error(f"cannot use output file {args.output}: {error.strerror}")
+        parser.error(f"cannot use {what} {target}: {error.strerror}")
+    if args.bag is not None and args.bag.name in ("", ".", ".."):
+        parser.error(f"bag folder {args.bag} has no name of its own; name a new folder")
+    for topic in args.topics:
+        try:
+            validate_topic_name(topic)
+        except InvalidTopicNameException as error:
+            parser.error(f"not a topic name: {clip(topic)} ({str(error).splitlines()[0]})")
     for option in ("chunk_size", "flush_interval", "discovery_period"):
         if not getattr(args, option) > 0:
             parser.error(f"--{option.replace('_', '-')} must be positive, got {getattr(args, option)}")
@@ -119,17 +171,19 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Record until SIGINT/SIGTERM, then finish the file (summary, footer)."""
+    """Record until SIGINT/SIGTERM, then finish the recording (summary, footer, metadata)."""
     full_argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(full_argv)
+    options = WriterOptions(chunk_size=args.chunk_size, compression=args.compression)
+    target, what = (args.output, "output file") if args.output is not None else (args.bag, "bag folder")
     try:
-        writer = RecordingWriter(args.output, WriterOptions(chunk_size=args.chunk_size, compression=args.compression))
+        writer = RecordingWriter(args.output, options) if args.output is not None else RecordingWriter.create_bag(args.bag, options)
     except FileExistsError:  # created (or a symlink planted) since parse_args looked
-        print(f"icl record: output file {args.output} appeared after it was checked; nothing written to it, "
+        print(f"icl record: {what} {target} appeared after it was checked; nothing written to it, "
               "choose a new name", file=sys.stderr)
         return 2
     except (OSError, ValueError) as error:
-        print(f"icl record: {error}", file=sys.stderr)
+        print(f"icl record: cannot create {target}: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
         return 2
     topics = args.topics or DEFAULT_TOPICS
     try:
@@ -137,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           "icl record", full_argv)
     finally:
         writer.close()
-    print(f"icl record: wrote {writer.message_count} messages on {len(writer.topics)} topics to {args.output}")
+    print(f"icl record: wrote {writer.message_count} messages on {len(writer.topics)} topics to {target}")
     return status
 
 

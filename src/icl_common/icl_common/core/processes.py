@@ -9,8 +9,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
+from pathlib import Path
 from typing import Mapping
 
+#: The folder of this interpreter's console scripts (``sim_node``, ``icl``, ``ros2``, ...): the venv's bin.
+VENV_BIN = Path(sys.executable).parent
 #: The RMW a child uses when the environment names none (the project runs on Fast DDS).
 DEFAULT_RMW = "rmw_fastrtps_cpp"
 

@@ -4,6 +4,8 @@ process's ``main`` (:func:`run_node`) and :class:`ContextNode` for processes out
 Each process has one frozen config dataclass. Its field defaults are the ROS parameters'
 defaults: :func:`declare_config` declares one parameter per field, reads the values back (from
 ``-p name:=value`` or ``--params-file``) into a new instance and logs the whole config once.
+Each parameter's descriptor (description, range, read-only) comes from its field's metadata
+(:mod:`icl_common.core.parameters`); a set of a live parameter is validated by the config itself.
 
 Queues (docs/ros.md, "Overload"): commands keep the newest (:data:`COMMAND_QOS`), instructions are
 never dropped at the reader (:data:`EVENT_QOS`), service servers queue :data:`SERVICE_QUEUE_DEPTH`
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import time
@@ -25,9 +28,14 @@ from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.utilities import remove_ros_args
+
+from icl_common.core.parameters import ConfigParameter, config_parameters, replaced
 
 ConfigT = TypeVar("ConfigT")
 
@@ -63,13 +71,107 @@ SERVICE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-#: Camera frames: reliable (one frame per primitive in discrete mode, none may be lost), shallow.
+#: What camera drivers, simulator bridges and ``ros2 bag play`` of a sensor topic offer: best-effort,
+#: volatile, keep last 5 (rclpy's ``qos_profile_sensor_data``). Every subscriber matches it.
 SENSOR_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=5,
-    reliability=ReliabilityPolicy.RELIABLE,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
+#: The values of a ``camera_qos`` parameter: ``auto`` follows the publishers
+#: (:class:`MatchingSubscription`); the others are fixed (docs/ros.md, "QoS").
+SUBSCRIPTION_QOS_CHOICES: dict[str, tuple[ReliabilityPolicy, DurabilityPolicy] | None] = {
+    "auto": None,
+    "sensor_data": (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
+    "reliable": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
+    "latched": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL),
+}
+
+
+def matching_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
+    """The strongest subscription QoS (keep last ``depth``) that matches every offered profile:
+    reliable unless a publisher is best-effort, transient-local if all publishers are (so the
+    latched last sample of a publisher that started earlier is received too). Without publishers:
+    reliable, transient-local (what the sim offers)."""
+    reliable = all(profile.reliability == ReliabilityPolicy.RELIABLE for profile in offered)
+    transient = all(profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for profile in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
+
+
+def qos_name(profile: QoSProfile) -> str:
+    """``reliable/transient_local``, ``best_effort/volatile``, ... (for logs)."""
+    return f"{profile.reliability.name.lower()}/{profile.durability.name.lower()}"
+
+
+class MatchingSubscription:
+    """A subscription whose QoS is chosen from what the topic's publishers offer, like ``ros2 bag
+    record``'s adaptive QoS (``choice="auto"``), or fixed (another key of
+    :data:`SUBSCRIPTION_QOS_CHOICES`).
+
+    ``auto`` subscribes with :func:`matching_qos` of the publishers seen at creation (none yet:
+    reliable, transient-local). When a publisher appears that this QoS does not match (DDS reports
+    it as an incompatible QoS), and every ``recheck_period`` seconds, it compares the current
+    publishers' :func:`matching_qos` with its own and, if they differ, subscribes again with
+    that one: a best-effort camera is taken at best-effort; once only latched publishers remain,
+    the subscription is latched again and receives their last sample. Without publishers it
+    keeps its QoS. The callback sees every message of every subscription it made, so a latched
+    sample may arrive twice (the callers ignore a repeated stamp).
+    """
+
+    def __init__(self, node: Node, msg_type: type, topic: str, callback: Callable[[object], None], depth: int,
+                 choice: str = "auto", recheck_period: float = 1.0) -> None:
+        if choice not in SUBSCRIPTION_QOS_CHOICES:
+            raise ValueError(f"QoS {choice!r} for {topic} is not supported; choose one of "
+                             f"{', '.join(SUBSCRIPTION_QOS_CHOICES)}")
+        self.node, self.msg_type, self.callback, self.depth = node, msg_type, callback, depth
+        fixed = SUBSCRIPTION_QOS_CHOICES[choice]
+        self.adaptive = fixed is None
+        if fixed is None:
+            qos = matching_qos([info.qos_profile for info in node.get_publishers_info_by_topic(
+                node.resolve_topic_name(topic))], depth)
+        else:
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=fixed[0], durability=fixed[1])
+        self.subscription = self._subscribe(topic, qos)
+        self.changes = 0
+        if self.adaptive:
+            node.create_timer(recheck_period, self.match_publishers)
+        node.get_logger().info(f"{self.subscription.topic_name}: subscribed {qos_name(qos)} ({choice})")
+
+    @property
+    def qos(self) -> QoSProfile:
+        """The QoS of the current subscription."""
+        return self.subscription.qos_profile
+
+    def _subscribe(self, topic: str, qos: QoSProfile):
+        events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible) if self.adaptive else None
+        return self.node.create_subscription(self.msg_type, topic, self.callback, qos, event_callbacks=events)
+
+    def _on_incompatible(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
+        self.match_publishers()
+
+    def match_publishers(self) -> None:
+        """Subscribe again if the current publishers' :func:`matching_qos` differs from ours."""
+        topic = self.subscription.topic_name
+        offered = [info.qos_profile for info in self.node.get_publishers_info_by_topic(topic)]
+        wanted = matching_qos(offered, self.depth)
+        current = self.qos
+        if not offered or (wanted.reliability, wanted.durability) == (current.reliability, current.durability):
+            return
+        self.node.destroy_subscription(self.subscription)
+        self.subscription = self._subscribe(topic, wanted)
+        self.changes += 1
+        self.node.get_logger().info(f"{topic}: publishers offer {', '.join(sorted({qos_name(q) for q in offered}))}; "
+                                    f"subscribed {qos_name(wanted)} instead of {qos_name(current)}")
+
+
+#: The int64 range of a ROS integer parameter: the descriptor's bound where a config names only one.
+_INT64_RANGE = (-(2**63), 2**63 - 1)
 
 
 def _parameter_value(value: object) -> object:
@@ -81,34 +183,109 @@ def _parameter_value(value: object) -> object:
     return value
 
 
-def declare_config(node: Node, config_class: type[ConfigT]) -> ConfigT:
+def _config_value(value: object, default: object) -> object:
+    """A parameter's value in the config's types again (the inverse of :func:`_parameter_value`)."""
+    if isinstance(default, tuple):
+        return tuple(value)  # type: ignore[arg-type]  # a ROS array of the default's type
+    if default is None and value == "":
+        return None
+    return value
+
+
+def _descriptor(parameter: ConfigParameter) -> ParameterDescriptor:
+    """The descriptor of one config parameter: its description, its bounds as the range of its type,
+    read-only unless it is live, and in words what the range cannot say."""
+    info, value = parameter.info, parameter.value
+    descriptor = ParameterDescriptor(description=info.description, read_only=info.read_only,
+                                     additional_constraints=info.constraints())
+    low = info.above if info.above is not None else info.low
+    if (low is None and info.high is None) or isinstance(value, bool):
+        return descriptor
+    if isinstance(value, int):
+        lower = _INT64_RANGE[0] if low is None else math.floor(low) + 1 if info.above is not None else math.ceil(low)
+        upper = _INT64_RANGE[1] if info.high is None else math.floor(info.high)
+        descriptor.integer_range = [IntegerRange(from_value=lower, to_value=upper, step=0)]
+    elif isinstance(value, float):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if low is None else float(low),
+            to_value=math.inf if info.high is None else float(info.high), step=0.0)]
+    return descriptor
+
+
+def declare_config(node: Node, config_class: type[ConfigT],
+                   on_change: Callable[[ConfigT], None] | None = None) -> ConfigT:
     """Declare one parameter per field of ``config_class`` and return the config they give.
 
-    A field that is itself a dataclass (e.g. ``reward: RewardConfig``) is flattened into one
-    parameter per nested field, named with the field as prefix (``reward.step_penalty``). The
-    config is logged once, at INFO.
+    Each parameter gets the descriptor its field's :func:`~icl_common.core.parameters.parameter`
+    metadata describes (description, range, read-only unless it is live). A field that is itself a
+    dataclass (e.g. ``reward: RewardConfig``) is flattened into one parameter per nested field, named
+    with the field as prefix (``reward.step_penalty``). The config is logged once, at INFO.
+
+    A config with live parameters needs ``on_change``: a set of them is validated by building the
+    would-be config (its ``__post_init__`` checks; a bad value is refused with that reason), and once
+    set, ``on_change`` gets the new config. A successful set's reason says when the change takes
+    effect. Read-only parameters are refused by rclpy ("Trying to set a read-only parameter").
     """
     if not dataclasses.is_dataclass(config_class):
         raise TypeError(f"{config_class!r} is not a dataclass")
-    config = _declared(node, config_class, config_class(), "")
+    parameters = {parameter.name: parameter for parameter in config_parameters(config_class())}
+    for parameter in parameters.values():
+        node.declare_parameter(parameter.name, _parameter_value(parameter.value), _descriptor(parameter))
+    config = replaced(config_class(), _changes(parameters, node.get_parameters(list(parameters))))
     node.get_logger().info(f"config: {json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)}")
+    live = [name for name, parameter in parameters.items() if not parameter.info.read_only]
+    if live:
+        if on_change is None:
+            raise TypeError(f"{config_class.__name__} has live parameters ({', '.join(live)}); pass on_change")
+        _LiveConfig(node, parameters, config, on_change)
     return config
 
 
-def _declared(node: Node, config_class: type[ConfigT], defaults: ConfigT, prefix: str) -> ConfigT:
-    values = {}
-    for field in dataclasses.fields(config_class):
-        default = getattr(defaults, field.name)
-        if dataclasses.is_dataclass(default):
-            values[field.name] = _declared(node, type(default), default, f"{prefix}{field.name}.")
-            continue
-        declared = node.declare_parameter(prefix + field.name, _parameter_value(default)).value
-        if isinstance(default, tuple):
-            declared = tuple(declared)
-        elif default is None and declared == "":
-            declared = None
-        values[field.name] = declared
-    return config_class(**values)
+def _changes(parameters: Mapping[str, ConfigParameter], changed: Sequence[Parameter]) -> dict[str, object]:
+    """The values of those ``changed`` parameters that are the config's (others are left to others)."""
+    return {p.name: _config_value(p.value, parameters[p.name].value) for p in changed if p.name in parameters}
+
+
+class _LiveConfig:
+    """The set-parameters callbacks of one config with live parameters (see :func:`declare_config`)."""
+
+    def __init__(self, node: Node, parameters: Mapping[str, ConfigParameter], config: object,
+                 on_change: Callable[[object], None]) -> None:
+        self.node, self.parameters, self.config, self.on_change = node, parameters, config, on_change
+        node.add_on_set_parameters_callback(self.check)
+        node.add_post_set_parameters_callback(self.apply)
+        # rclpy 7 drops the reason of a successful on-set callback; the parameter services call
+        # set_parameters_atomically, so the reason is added to its result
+        self._set_atomically = node.set_parameters_atomically
+        node.set_parameters_atomically = self.set_atomically  # type: ignore[method-assign]
+
+    def when(self, changed: Sequence[Parameter]) -> str:
+        """When the config's ``changed`` parameters take effect, in words ('' for none of them)."""
+        return "; ".join(f"{p.name} takes effect {self.parameters[p.name].info.live}"
+                         for p in changed if p.name in self.parameters)
+
+    def check(self, changed: list[Parameter]) -> SetParametersResult:
+        """Accept ``changed`` only if the config they would give passes its own checks."""
+        try:
+            replaced(self.config, _changes(self.parameters, changed))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True, reason=self.when(changed))
+
+    def apply(self, changed: list[Parameter]) -> None:
+        """Hand the new config to the node once ``changed`` are set, and log what changed."""
+        changes = _changes(self.parameters, changed)
+        if changes:
+            self.config = replaced(self.config, changes)
+            self.node.get_logger().info(f"parameters set: {changes}; {self.when(changed)}")
+            self.on_change(self.config)
+
+    def set_atomically(self, changed: list[Parameter]) -> SetParametersResult:
+        """``Node.set_parameters_atomically``, with the reason of a success saying when it takes effect."""
+        result = self._set_atomically(changed)
+        if result.successful and not result.reason:
+            result.reason = self.when(changed)
+        return result
 
 
 def domain_exposure(environ: Mapping[str, str] | None = None) -> str | None:
@@ -198,24 +375,41 @@ def _spin_until_stopped(node: Node) -> None:
             signal.signal(sig, handler)
 
 
-#: What building a node from bad parameters raises: a value our config rejects (ValueError), a
-#: parameter of the wrong type (ParameterException) or a bad topic/service name.
+#: What building a node from bad parameters raises: a value our config rejects (ValueError), an
+#: rclpy ParameterException (a parameter of the wrong type: InvalidParameterTypeException; a value
+#: outside its declared range: InvalidParameterValueException) or a bad topic/service name.
 BAD_CONFIG_ERRORS: tuple[type[Exception], ...] = (ValueError, ParameterException, NameValidationException)
+#: Arguments (outside ``--ros-args``) that ask a node executable for its help instead of starting it.
+HELP_FLAGS = ("-h", "--help")
+
+
+def _node_help(make_node: Callable[[], Node], program: str) -> str:
+    """The ``--help`` text of a node executable: usage, its module's summary, how to configure it."""
+    module = sys.modules.get(getattr(make_node, "__module__", ""))
+    summary = ((module.__doc__ if module is not None else None) or "").strip().split("\n\n")[0].replace("``", "")
+    return (f"usage: {program} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r __ns:=/NAMESPACE] "
+            f"[-r FROM:=TO ...]]\n\n{summary}\n\nEvery field of the node's config is a ROS parameter (the whole "
+            "config is logged at start; 'ros2 param list' shows them). Its topic and service names are relative: "
+            "-r __ns:=/r1 moves them all under /r1. See docs/ros.md.")
 
 
 def run_node(make_node: Callable[[], Node], program: str, argv: Sequence[str] | None = None) -> int:
     """A node process's ``main``: init rclpy, build the node, spin it, shut down cleanly.
 
     ``argv`` are the arguments after the program name (``None``: ``sys.argv[1:]``), e.g.
-    ``["--ros-args", "-p", "layout:=galley"]``. Bad ROS arguments or a node that its parameters
-    cannot build (:data:`BAD_CONFIG_ERRORS`) give one line on stderr, starting with ``program``,
-    and status 2. The node spins until SIGINT/SIGTERM or, for a node that ends on its own (a
-    replay, a training run), until its ``finished()`` returns True. Its ``on_shutdown()``, if it
-    has one (e.g. to publish a zero Twist), is called before it is destroyed, while the context
+    ``["--ros-args", "-p", "layout:=galley"]``. ``-h``/``--help`` (outside ``--ros-args``) prints
+    the node's help and returns 0 without starting anything. Bad ROS arguments or a node that its
+    parameters cannot build (:data:`BAD_CONFIG_ERRORS`) give one line on stderr, starting with
+    ``program``, and status 2. The node spins until SIGINT/SIGTERM or, for a node that ends on its
+    own (a replay, a training run), until its ``finished()`` returns True. Its ``on_shutdown()``, if
+    it has one (e.g. to publish a zero Twist), is called before it is destroyed, while the context
     is still valid. Returns the node's ``exit_code`` attribute if it has one, else 0.
     """
     args = [program, *(sys.argv[1:] if argv is None else argv)]
     try:
+        if set(HELP_FLAGS).intersection(without_ros_args(args[1:])):
+            print(_node_help(make_node, program))
+            return 0
         node = _start_node(make_node, args)
     except BAD_CONFIG_ERRORS as error:
         print(f"{program}: {error}", file=sys.stderr)

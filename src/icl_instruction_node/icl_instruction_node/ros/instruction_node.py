@@ -26,6 +26,7 @@ from std_msgs.msg import String
 
 from icl_common.core import topics
 from icl_common.core.log_text import clip
+from icl_common.core.parameters import parameter
 from icl_instruction_node.core.parser import MAX_LENGTH, check_length, parse_instruction
 from icl_instruction_node.core.plan import InstructionError
 from icl_common.ros.nodes import EVENT_QOS, LATCHED_QOS, declare_config, run_node
@@ -37,9 +38,10 @@ NODE_NAME = "icl_instruction"
 class InstructionNodeConfig:
     """The node's parameters (these defaults are the ROS parameter defaults)."""
 
-    instruction_topic: str = topics.INSTRUCTION_TOPIC
-    stages_topic: str = topics.STAGES_TOPIC
-    error_topic: str = topics.INSTRUCTION_ERROR_TOPIC
+    instruction_topic: str = parameter(topics.INSTRUCTION_TOPIC, "instructions in (std_msgs/String, read keep-all)")
+    stages_topic: str = parameter(topics.STAGES_TOPIC, "plans out (std_msgs/String, plan JSON, latched)")
+    error_topic: str = parameter(topics.INSTRUCTION_ERROR_TOPIC,
+                                 "what could not be parsed, and lost instructions, out (std_msgs/String JSON, latched)")
 
 
 def error_message(text: str | None, error: str, **extra: Any) -> str:

@@ -4,7 +4,8 @@ A file holds the Q-network weights, the frozen encoder's weights, the config, th
 the plan, the stage, the action count and a format version; optionally the training state
 (target network, optimizer, trainer progress, RNG states) for ``icl train --resume``.
 Loading uses ``torch.load(..., weights_only=True)``, so a file can never run code; a file of
-another format version, or a corrupt or truncated one, is a :class:`CheckpointError`. Files are
+another format version, or a corrupt, truncated or foreign one, is a :class:`CheckpointError` that
+names the file and the reason in a few words (never torch's own advice text). Files are
 device-independent: every tensor is saved on the CPU and loaded with ``map_location`` (the CPU
 unless asked otherwise), so a run trained on a GPU resumes on a CPU and the other way round.
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -94,12 +97,15 @@ def load_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") 
     if path.stat().st_size == 0:
         raise CheckpointError(f"checkpoint {str(path)!r} is empty (0 bytes): truncated, or still being written")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():  # torch warns about pickle protocols of foreign files
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:  # torch raises many types for truncated, corrupt or hostile files
-        reason = str(error) or type(error).__name__  # some (EOFError) say nothing
-        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or truncated: {reason}") from None
+        raise CheckpointError(f"checkpoint {str(path)!r} is not a valid {FORMAT_NAME} checkpoint: "
+                              f"{_unreadable_reason(error)}") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
-        raise CheckpointError(f"{str(path)!r} is not an {FORMAT_NAME} checkpoint")
+        raise CheckpointError(f"checkpoint {str(path)!r} is not a valid {FORMAT_NAME} checkpoint: it is a torch file "
+                              f"of something else (no {FORMAT_NAME} format field)")
     version = payload.get("format_version")
     if version != FORMAT_VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; "
@@ -118,6 +124,16 @@ def load_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") 
         )
     except (KeyError, TypeError, ValueError, ConfigError) as error:
         raise CheckpointError(f"checkpoint {str(path)!r} is malformed: {error!r}") from None
+
+
+def _unreadable_reason(error: Exception) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in a few words of our own (torch's text
+    is pages of advice about its internals)."""
+    refused = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(error))
+    if refused:
+        return (f"it refers to the Python object {refused.group(1)}, which is never loaded (loading it could "
+                "run code)")
+    return f"it is corrupt or truncated ({type(error).__name__})"
 
 
 def export_policy(source: str | Path, destination: str | Path) -> Path:

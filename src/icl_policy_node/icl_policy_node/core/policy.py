@@ -5,9 +5,16 @@ on the raw camera image, then the Q network on the plan's model text, and picks 
 actions the plan allows (3 to 5, :attr:`~icl_instruction_node.core.plan.Plan.n_actions`). It takes
 a :class:`Plan` (a stage of one: :meth:`Plan.stage`), never a text: parse instructions first.
 The encoder and the network run on ``device`` (``auto``: a GPU when there is one).
+
+A frame's path is kept short (docs/ros.md, "Latency"): the LSTM's text features depend only on the
+plan's model text and the weights, so they are computed once per text (the newest
+:data:`TEXT_CACHE_SIZE` texts are kept), and the encoder runs channels-last (the camera's layout)
+on the one image, without the batching of :meth:`FrozenEncoder.encode`. The Q-values are those
+of the full network (``tests/test_policy_node.py``).
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +25,11 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 
 from icl_policy_node.core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
 from icl_policy_node.core.devices import resolve_device
-from icl_policy_node.core.encoders import EncoderError, build_encoder
+from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to_tensor
 from icl_policy_node.core.model import build_q_network
+
+#: How many plan texts' LSTM features a policy keeps (plans arrive from anyone on the domain).
+TEXT_CACHE_SIZE = 64
 
 
 class Policy:
@@ -35,6 +45,7 @@ class Policy:
             self.encoder = build_encoder(checkpoint.encoder_name, checkpoint.encoder_state).to(self.device)
         except EncoderError as error:
             raise CheckpointError(f"checkpoint encoder does not load: {error}") from None
+        self.encoder.network.to(memory_format=torch.channels_last)  # the camera's H x W x 3 layout
         self.network = build_q_network(self.encoder.feature_dim, np.zeros((len(self.vocabulary), 50), np.float32),
                                        checkpoint.n_actions, self.config.lstm_hidden, self.config.hidden_sizes)
         try:
@@ -42,7 +53,7 @@ class Policy:
         except RuntimeError as error:
             raise CheckpointError(f"checkpoint weights do not fit the MDQN: {error}") from None
         self.network.to(self.device).eval()
-        self._tokens: dict[str, torch.Tensor] = {}
+        self._text_features: OrderedDict[str, torch.Tensor] = OrderedDict()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "auto") -> "Policy":
@@ -55,15 +66,22 @@ class Policy:
         """Actions of the network's head (the last trained stage's count)."""
         return self.network.n_actions
 
-    def tokens(self, plan: Plan) -> torch.Tensor:
-        """Token ids (1 x T, on the policy's device) of the plan's model text (cached per text)."""
+    @torch.inference_mode()
+    def text_features(self, plan: Plan) -> torch.Tensor:
+        """The LSTM's features (1 x hidden, on the policy's device) of the plan's model text, cached
+        per text (the newest :data:`TEXT_CACHE_SIZE`)."""
         text = plan.model_text
-        if text not in self._tokens:
+        cached = self._text_features.get(text)
+        if cached is None:
             ids = self.vocabulary.encode(text, self.config.max_tokens)
-            self._tokens[text] = torch.from_numpy(np.asarray(ids)[None]).to(self.device)
-        return self._tokens[text]
+            cached = self.network.text_features(torch.from_numpy(np.asarray(ids)[None]).to(self.device))
+            self._text_features[text] = cached
+            if len(self._text_features) > TEXT_CACHE_SIZE:
+                self._text_features.popitem(last=False)
+        self._text_features.move_to_end(text)
+        return cached
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act_features(self, features: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
         """Greedy action and Q-values from frozen image features (feature_dim,) for ``plan``."""
         _check_plan(plan)
@@ -71,20 +89,25 @@ class Policy:
         if allowed > self.n_actions:
             raise ValueError(f"the plan needs {allowed} actions but this model was trained with {self.n_actions}; "
                              f"it can follow stages of up to {self.n_actions} actions")
-        q = self.network(torch.from_numpy(np.asarray(features, dtype=np.float32)[None]).to(self.device),
-                         self.tokens(plan))[0, :allowed].cpu()
+        image = torch.from_numpy(np.asarray(features, dtype=np.float32)[None]).to(self.device)
+        q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
         return int(q.argmax()), [float(v) for v in q]
 
-    def act(self, image: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
-        """Greedy action and Q-values for an RGB camera image (H x W x 3 uint8, the training size)."""
-        _check_plan(plan)
+    @torch.inference_mode()
+    def encode(self, image: np.ndarray) -> np.ndarray:
+        """The frozen encoder's features (feature_dim,) of an RGB camera image (H x W x 3 uint8, the
+        training size): what :meth:`act_features` takes."""
         size = self.config.image_size
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != (size, size, 3):
             shape, dtype = getattr(image, "shape", None), getattr(image, "dtype", type(image).__name__)
             raise ValueError(f"image must be a ({size}, {size}, 3) uint8 array (the training camera size), "
                              f"got shape {shape} dtype {dtype}")
-        features = self.encoder.encode(image[None])[0]
-        return self.act_features(features, plan)
+        return self.encoder.network(images_to_tensor(image[None]).to(self.device))[0].cpu().numpy()
+
+    def act(self, image: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
+        """Greedy action and Q-values for an RGB camera image (H x W x 3 uint8, the training size)."""
+        _check_plan(plan)
+        return self.act_features(self.encode(image), plan)
 
 
 def _check_plan(plan: object) -> None:

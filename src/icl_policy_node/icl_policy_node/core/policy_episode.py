@@ -13,21 +13,34 @@ step counter goes back, which also forgets the actions in flight). It ends at su
 sim's task, about the running stage's plan or one it is a stage of, succeeds or completes the
 stage's last subtask), at failure, or after ``max_steps`` actions. :class:`EpisodeTracker`
 holds that state.
+
+**Camera mode** (``verified=False``; a real robot or Gazebo: a camera and no ``/sim/state``):
+nothing answers an action and nothing verifies the task, so the tracker only counts. An episode
+starts with a plan and ends after ``max_steps`` actions or when the next plan comes; success and
+failure are never known. :class:`FramePacer` paces it: one action per frame received after the
+previous action, and at least ``min_period`` seconds between two actions.
 """
 from __future__ import annotations
 
+import math
+from typing import Generic, TypeVar
+
 from icl_instruction_node.core.plan import Plan
-from icl_sim_node.core.sim_state import SimState, TaskStatus
+from icl_sim_node.core.sim_state import SimState, Stamp, TaskStatus
+
+Frame = TypeVar("Frame")
 
 
 class EpisodeTracker:
     """Plan, stage, step count, actions in flight and stop reason of the policy's episode."""
 
-    def __init__(self, max_steps: int, stage: int = -1) -> None:
+    def __init__(self, max_steps: int, stage: int = -1, verified: bool = True) -> None:
+        """``verified=False`` is camera mode: no sim answers actions or verifies the task."""
         if max_steps <= 0:
             raise ValueError(f"max_steps must be > 0, got {max_steps!r}")
         self.max_steps = max_steps
         self.requested_stage = stage
+        self.verified = verified
         self.plan: Plan | None = None
         self.stage_index = 0
         self._stage_plan: Plan | None = None
@@ -99,18 +112,53 @@ class EpisodeTracker:
         return task.plan.stage(self.stage_index) == self._stage_plan
 
     def ready_to_act(self) -> bool:
-        """True when there is a plan, the sim verifies its running stage, the episode runs and no
-        action waits for its answer."""
-        return (self.plan is not None and not self.done and self.in_flight == 0 and self._sim_task is not None
-                and self._verifies_stage(self._sim_task))
+        """True when there is a plan, the episode runs and (unless in camera mode) the sim verifies
+        the running stage and no action waits for its answer."""
+        if self.plan is None or self.done:
+            return False
+        return not self.verified or (self.in_flight == 0 and self._sim_task is not None
+                                     and self._verifies_stage(self._sim_task))
 
     def count_action(self) -> None:
-        """Record one action sent; stops the episode at ``max_steps``."""
+        """Record one action sent (in flight until the sim answers it, unless in camera mode); stops
+        the episode at ``max_steps``."""
         self.step += 1
-        self.in_flight += 1
+        self.in_flight += int(self.verified)
         if self.step >= self.max_steps and not self.done:
             self.reason = "max_steps"
 
     def forget_in_flight(self) -> None:
         """Give up waiting for the answers of the actions in flight (the sim lost them)."""
         self.in_flight = 0
+
+
+class FramePacer(Generic[Frame]):
+    """Camera mode's pace: act on the newest frame received since the previous action, at most
+    once per ``min_period`` seconds. Times are the caller's monotonic clock, in seconds."""
+
+    def __init__(self, min_period: float) -> None:
+        if not min_period >= 0 or math.isinf(min_period):
+            raise ValueError(f"min_action_period must be a finite number >= 0, got {min_period!r}")
+        self.min_period = min_period
+        self.pending: Frame | None = None  # the newest frame since the previous action
+        self._last_stamp: Stamp | None = None
+        self._acted_at = -math.inf
+
+    def add_frame(self, stamp: Stamp, frame: Frame) -> bool:
+        """Keep ``frame`` as the one to act on; False (ignored) for the stamp of the frame before
+        (the same frame delivered again, e.g. latched)."""
+        if stamp == self._last_stamp:
+            return False
+        self._last_stamp, self.pending = stamp, frame
+        return True
+
+    def wait_time(self, now: float) -> float:
+        """Seconds until :attr:`pending` may be acted on: 0 now, ``inf`` without a new frame."""
+        if self.pending is None:
+            return math.inf
+        return max(0.0, self._acted_at + self.min_period - now)
+
+    def acted(self, now: float) -> None:
+        """The pending frame was acted on at ``now``: wait for the next one."""
+        self.pending = None
+        self._acted_at = now

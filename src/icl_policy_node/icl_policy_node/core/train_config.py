@@ -12,6 +12,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from icl_common.core.parameters import check_bounds, parameter, replaced
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION
 from icl_sim_node.core.rewards import SHAPED_REWARD, RewardConfig
 
@@ -33,89 +34,94 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything that decides a training run (saved in the run folder and every checkpoint)."""
+    """Everything that decides a training run (saved in the run folder and every checkpoint).
+
+    Every field is a parameter of the trainer node too, read-only there: a run's config is fixed
+    at its start (it is saved in the run folder and every checkpoint).
+    """
 
     # task
-    instruction: str = PAPER_INSTRUCTION
-    objects: tuple[str, ...] = ("bowl", "bread", "vase")  # empty: only the instruction's object
-    curriculum: bool = True  # False: train the final stage from scratch with the same budget
-    layout: str = "kitchen"
-    image_size: int = 128
-    holdout_fraction: float = 0.2  # of the free start poses, kept for evaluation
-    seed: int = 1
+    instruction: str = parameter(PAPER_INSTRUCTION, "the instruction to train (its plan's stages are the curriculum)")
+    objects: tuple[str, ...] = parameter(("bowl", "bread", "vase"), "the objects the episodes draw from (empty: "
+                                                                    "only the instruction's object)")
+    curriculum: bool = parameter(True, "false: train the final stage from scratch with the same budget")
+    layout: str = parameter("kitchen", "the kitchen layout of the training worlds")
+    image_size: int = parameter(128, "side of the square camera frame, pixels", low=1)
+    holdout_fraction: float = parameter(0.2, "share of the free start poses kept for evaluation", low=0.0, high=1.0)
+    seed: int = parameter(1, "seed of the run (start poses, exploration, network initialisation)")
     # visual encoder (frozen)
-    encoder: str = "sim"
-    encoder_weights: str = ""  # resnet18: ImageNet state dict; sim: pretrained file ("" = pretrain now)
-    pretrain_frames: int = 1500
-    pretrain_epochs: int = 12
+    encoder: str = parameter("sim", "the frozen visual encoder", choices=ENCODERS)
+    encoder_weights: str = parameter("", "resnet18: an ImageNet state dict; sim: a pretrained file ('' = "
+                                         "pretrain now)")
+    pretrain_frames: int = parameter(1500, "frames to pretrain the sim encoder on", low=1)
+    pretrain_epochs: int = parameter(12, "epochs of the sim encoder's pretraining", low=1)
     # model
-    max_tokens: int = 16
-    lstm_hidden: int = 64
-    hidden_sizes: tuple[int, ...] = (640, 512, 256)
+    max_tokens: int = parameter(16, "instruction tokens the model reads (longer ones are cut)", low=1)
+    lstm_hidden: int = parameter(64, "hidden size of the instruction LSTM", low=1)
+    hidden_sizes: tuple[int, ...] = parameter((640, 512, 256), "sizes of the fully connected layers before the "
+                                                               "dueling head")
     # DQN
-    optimizer: str = "adam"
-    learning_rate: float = 5e-4
-    learning_rate_drop: float = 0.25  # factor on learning_rate once a stage's greedy check reached ...
-    learning_rate_drop_at: float = 0.85  # ... this success (for the rest of the stage)
-    gamma: float = 0.97
-    n_step: int = 3  # n-step returns (1 = the paper's plain one-step DQN target)
-    batch_size: int = 512
-    replay_capacity: int = 100_000
-    learning_starts: int = 1_000
-    updates_per_step: float = 0.0625  # gradient updates per environment step (x batch_size: 32 samples per step)
-    target_sync_updates: int = 250  # hard target sync period (when target_tau is 0)
-    target_tau: float = 0.02  # > 0: Polyak-average the target after every update instead
-    grad_clip: float = 10.0
-    bf16_updates: bool = True  # the update's forward passes under bfloat16 autocast (AMX / tensor cores)
+    optimizer: str = parameter("adam", "the optimizer", choices=OPTIMIZERS)
+    learning_rate: float = parameter(5e-4, "the optimizer's learning rate", above=0.0)
+    learning_rate_drop: float = parameter(0.25, "factor on learning_rate once a stage's greedy check reached "
+                                                "learning_rate_drop_at (for the rest of the stage)",
+                                          low=0.0, high=1.0)
+    learning_rate_drop_at: float = parameter(0.85, "greedy success that drops the learning rate", low=0.0, high=1.0)
+    gamma: float = parameter(0.97, "discount factor", low=0.0, high=1.0)
+    n_step: int = parameter(3, "n-step returns (1 = the paper's plain one-step DQN target)", low=1)
+    batch_size: int = parameter(512, "transitions per gradient update", low=1)
+    replay_capacity: int = parameter(100_000, "transitions the replay buffer keeps", low=1)
+    learning_starts: int = parameter(1_000, "environment steps before the first update")
+    updates_per_step: float = parameter(0.0625, "gradient updates per environment step (x batch_size: 32 samples "
+                                                "per step)", above=0.0)
+    target_sync_updates: int = parameter(250, "hard target sync period in updates (when target_tau is 0)", low=1)
+    target_tau: float = parameter(0.02, "> 0: Polyak-average the target after every update instead",
+                                  low=0.0, high=1.0)
+    grad_clip: float = parameter(10.0, "gradient norm clip")
+    bf16_updates: bool = parameter(True, "the update's forward passes under bfloat16 autocast (AMX / tensor "
+                                         "cores)")
     # exploration and episodes
-    epsilon_start: float = 0.9
-    epsilon_restart: float = 0.5  # epsilon at the start of every later stage (it starts from trained weights)
-    epsilon_end: float = 0.0  # after the decay training episodes are greedy, so a stage exits on greedy success
-    epsilon_decay_fraction: float = 0.2  # of the stage's episode budget
-    maxtime: int = 200
-    n_envs: int = 8
+    epsilon_start: float = parameter(0.9, "epsilon at the start of the first stage", low=0.0, high=1.0)
+    epsilon_restart: float = parameter(0.5, "epsilon at the start of every later stage (it starts from trained "
+                                            "weights)", low=0.0, high=1.0)
+    epsilon_end: float = parameter(0.0, "epsilon after the decay (0: training episodes are greedy, so a stage "
+                                        "exits on greedy success)", low=0.0, high=1.0)
+    epsilon_decay_fraction: float = parameter(0.2, "share of the stage's episode budget over which epsilon decays",
+                                              low=0.0, high=1.0)
+    maxtime: int = parameter(200, "steps per episode before it is cut off", low=1)
+    n_envs: int = parameter(8, "environments stepped together (inprocess backend)", low=1)
     # curriculum: a stage ends after its budget, or when the success of the greedy policy over
     # `success_window` episodes reaches `success_threshold` (checked every `greedy_check_every`
     # episodes once `min_stage_episodes` and the epsilon decay are done)
-    stage_episodes: int = 3_000
-    min_stage_episodes: int = 300
-    success_threshold: float = 0.95
-    success_window: int = 100
-    greedy_check_every: int = 100  # episodes between greedy checks of the exit rule (after the minimum)
-    greedy_check_replay: bool = True  # the checks' transitions go to the replay buffer
-    policy_network: str = "online"  # the weights that act, are checked and kept: online, or target (Polyak)
+    stage_episodes: int = parameter(3_000, "a stage's episode budget", low=1)
+    min_stage_episodes: int = parameter(300, "episodes before a stage may exit on greedy success", low=0)
+    success_threshold: float = parameter(0.95, "greedy success over success_window episodes that ends a stage",
+                                         low=0.0, high=1.0)
+    success_window: int = parameter(100, "episodes of a greedy check", low=1)
+    greedy_check_every: int = parameter(100, "episodes between greedy checks of the exit rule (after the "
+                                             "minimum)", low=1)
+    greedy_check_replay: bool = parameter(True, "the checks' transitions go to the replay buffer")
+    policy_network: str = parameter("online", "the weights that act, are checked and kept: online, or target "
+                                              "(Polyak)", choices=POLICY_NETWORKS)
     # reward (DESIGN.md): the paper's values with positive shaping; `--set reward.shaping=neutral`
-    reward: RewardConfig = SHAPED_REWARD
+    reward: RewardConfig = parameter(SHAPED_REWARD, "the reward the sim pays (the paper's values, positive "
+                                                    "shaping)")
     # outputs
-    exp_name: str = "icl"
-    runs_dir: str = "runs"
-    checkpoint_every: int = 500  # episodes
-    torch_threads: int = 1
-    device: str = "auto"  # auto (a GPU when torch sees one), cpu, cuda or cuda:N; not part of a run's identity
+    exp_name: str = parameter("icl", "experiment name, part of the run folder's name")
+    runs_dir: str = parameter("runs", "where run folders are made")
+    checkpoint_every: int = parameter(500, "episodes between checkpoints (and one at each stage end)", low=1)
+    torch_threads: int = parameter(1, "intra-op threads of torch", low=1)
+    device: str = parameter("auto", "auto (a GPU when torch sees one), cpu, cuda or cuda:N; not part of a run's "
+                                    "identity")
 
     def __post_init__(self) -> None:
         _check_choice("encoder", self.encoder, ENCODERS)
         _check_choice("optimizer", self.optimizer, OPTIMIZERS)
         if not isinstance(self.reward, RewardConfig):
             raise ConfigError(f"reward must be a RewardConfig, got {self.reward!r}")
-        positive = ("image_size", "max_tokens", "lstm_hidden", "batch_size", "replay_capacity", "maxtime",
-                    "n_envs", "stage_episodes", "success_window", "target_sync_updates", "checkpoint_every",
-                    "torch_threads", "pretrain_frames", "pretrain_epochs", "n_step", "greedy_check_every")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
         _check_choice("device", self.device.partition(":")[0], DEVICES)
         _check_choice("policy_network", self.policy_network, POLICY_NETWORKS)
-        for name in ("epsilon_start", "epsilon_restart", "epsilon_end", "epsilon_decay_fraction",
-                     "success_threshold", "gamma", "holdout_fraction", "target_tau", "learning_rate_drop",
-                     "learning_rate_drop_at"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
-        if self.learning_rate <= 0 or self.updates_per_step <= 0:
-            raise ConfigError("learning_rate and updates_per_step must be > 0, got "
-                              f"{self.learning_rate!r} and {self.updates_per_step!r}")
-        if self.min_stage_episodes < 0:
-            raise ConfigError(f"min_stage_episodes must be >= 0, got {self.min_stage_episodes!r}")
+        check_bounds(self, ConfigError)
         if self.encoder == "resnet18" and self.image_size < 32:
             raise ConfigError(f"resnet18 needs image_size >= 32, got {self.image_size}")
 
@@ -152,16 +158,12 @@ class TrainConfig:
     def replace(self, **changes: Any) -> "TrainConfig":
         """A copy with some fields changed (validated like a new config); ``reward.NAME`` keys change
         one field of the nested reward config, e.g. ``replace(**{"reward.shaping": "neutral"})``."""
-        reward = {key.split(".", 1)[1]: changes.pop(key) for key in list(changes) if key.startswith("reward.")}
-        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
-        if unknown:
-            raise ConfigError(f"unknown config keys {unknown}")
-        if reward:
-            try:
-                changes["reward"] = RewardConfig.from_dict({**changes.get("reward", self.reward).to_dict(), **reward})
-            except ValueError as error:
-                raise ConfigError(str(error)) from None
-        return dataclasses.replace(self, **changes)
+        try:
+            return replaced(self, changes)
+        except ConfigError:
+            raise
+        except ValueError as error:  # the nested reward config's, or an unknown key
+            raise ConfigError(str(error)) from None
 
     @classmethod
     def field_defaults(cls) -> dict[str, Any]:

@@ -6,18 +6,28 @@ It acts once on each camera frame paired with its ``/sim/state`` document (by st
 :class:`~icl_sim_node.core.sim_state.FramePairing`) while that pair shows the sim's current state
 and the sim has answered its previous action (one action in flight, see
 :mod:`icl_policy_node.core.policy_episode`), publishes ``/policy/status`` after
-every decision and stops at success, failure or ``max_steps`` (a zero Twist). The checkpoint is
+every decision (after its command) and stops at success, failure or ``max_steps`` (a zero Twist).
+A frame that arrives before its document is decided on at once, and the command goes out when
+the document confirms the pair (docs/ros.md, "Latency"). The checkpoint is
 polled by mtime and reloaded when it changes; a missing or corrupt file is logged and waited for.
 Bad frames and documents are logged and skipped. Gripper calls are asynchronous; the executor never blocks,
 and a call unanswered after ``answer_timeout`` is given up. One warning at start says when other
 hosts can reach the domain (docs/security.md).
+
+With ``mode:=camera`` (a real robot or Gazebo: a camera and no ``/sim/state``) it acts on camera
+frames alone: one action per frame received after the previous action, at least
+``min_action_period`` apart (:class:`~icl_policy_node.core.policy_episode.FramePacer`); an episode
+ends after ``max_steps`` or with the next plan, and nothing verifies the task (the status says
+``"verified": false``). The camera subscription's QoS follows the publishers by default
+(``camera_qos:=auto``, :class:`~icl_common.ros.nodes.MatchingSubscription`): latched from the
+sim, best-effort from a camera driver or ``ros2 bag play``.
 """
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -27,46 +37,27 @@ from geometry_msgs.msg import Twist
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from icl_common.core import topics
 from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_common.core.log_text import clip
-from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, declare_config, run_node, warn_if_domain_open
-from icl_policy_node.core.policy_episode import EpisodeTracker
+from icl_common.ros.nodes import (COMMAND_QOS, LATCHED_QOS, MatchingSubscription, declare_config, run_node,
+                                  warn_if_domain_open)
+from icl_policy_node.core.policy_config import PolicyNodeConfig
+from icl_policy_node.core.policy_episode import EpisodeTracker, FramePacer
 from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.policy import Policy
 from icl_policy_node.core.policy_loader import CheckpointWatcher
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 from icl_policy_node.core.commands import ACTION_NAMES, Command, FrameError, command_for_action, image_from_fields
-from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError
+from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, Stamp
 
 
-#: Camera subscription: matches the sim's latched publisher; deep enough that a burst of other
-#: (e.g. malformed) frames cannot push the sim's one good frame out of the queue.
-CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-@dataclass(frozen=True)
-class PolicyNodeConfig:
-    """Parameters of the policy node (each field is a ROS parameter with this default)."""
-
-    checkpoint: str = str(shipped_checkpoint_path())
-    stage: int = -1  # which curriculum stage of the plan to run; -1 = the full plan
-    max_steps: int = 200
-    image_topic: str = topics.CAMERA_TOPIC
-    stages_topic: str = topics.STAGES_TOPIC
-    state_topic: str = topics.SIM_STATE_TOPIC
-    cmd_vel_topic: str = topics.CMD_VEL_TOPIC
-    status_topic: str = topics.POLICY_STATUS_TOPIC
-    gripper_service: str = topics.GRIPPER_SERVICE
-    reload_period: float = 1.0  # seconds between checkpoint mtime polls
-    answer_timeout: float = 5.0  # seconds to wait for the sim's answer to an action before going on
-    torch_threads: int = 1  # intra-op threads of the MDQN (more only slow one frame down on a busy CPU)
-    device: str = "auto"  # where the encoder and the MDQN run: auto (a GPU if present), cpu or cuda
+#: Camera queue: deep enough that a burst of other (e.g. malformed) frames cannot push the sim's
+#: one good frame out of the queue.
+CAMERA_DEPTH = 50
 
 
 class PolicyNode(Node):
@@ -75,17 +66,17 @@ class PolicyNode(Node):
     def __init__(self, context: Context | None = None) -> None:
         super().__init__("icl_policy", context=context)
         warn_if_domain_open(self)
-        self.config = declare_config(self, PolicyNodeConfig)
-        if min(self.config.max_steps, self.config.reload_period, self.config.answer_timeout,
-               self.config.torch_threads) <= 0:
-            raise ValueError(f"max_steps, reload_period, answer_timeout and torch_threads must be > 0, "
-                             f"got {self.config}")
+        self.config = declare_config(self, PolicyNodeConfig, on_change=self._on_config)
         torch.set_num_threads(self.config.torch_threads)
-        self.tracker = EpisodeTracker(self.config.max_steps, self.config.stage)
+        self.tracker = EpisodeTracker(self.config.max_steps, self.config.stage, verified=self.config.mode == "sim")
+        self._pacer: FramePacer[np.ndarray] = FramePacer(self.config.min_action_period)
+        self._pace_timer: Any = None
         resolve_device(self.config.device)  # a missing GPU is a clear error at start, not at the first load
-        self.watcher = CheckpointWatcher(Path(self.config.checkpoint), self.config.device)
+        self.watcher = CheckpointWatcher(Path(self.config.checkpoint or shipped_checkpoint_path()), self.config.device)
         self._pairing: FramePairing[np.ndarray] = FramePairing()
         self._pair: tuple[np.ndarray, SimState] | None = None  # the current state's pair, until acted on
+        self._early: tuple[Stamp, Policy, Plan, tuple[int, list[float]]] | None = None  # decided on arrival
+        self._early_after = -1  # the sim step after whose document a frame was last decided early
         self._view_step = 0  # the step of the newest document that came with a frame
         self._sent_at = 0.0  # monotonic time of the last action
         self._gripper_future: Any = None
@@ -94,11 +85,19 @@ class PolicyNode(Node):
         self.status_pub = self.create_publisher(String, self.config.status_topic, LATCHED_QOS)
         self.gripper = self.create_client(SetBool, self.config.gripper_service)
         # the sim's topics are latched: a policy that starts later still gets the current frame
-        self.create_subscription(String, self.config.state_topic, self._on_state, LATCHED_QOS)
+        if self.tracker.verified:
+            self.create_subscription(String, self.config.state_topic, self._on_state, LATCHED_QOS)
         self.create_subscription(String, self.config.stages_topic, self._on_plan, LATCHED_QOS)
-        self.create_subscription(Image, self.config.image_topic, self._on_image, CAMERA_QOS)
+        self.camera = MatchingSubscription(self, Image, self.config.image_topic, self._on_image, CAMERA_DEPTH,
+                                           self.config.camera_qos)
         self.create_timer(self.config.reload_period, self._on_timer)
         self._poll_checkpoint()
+
+    def _on_config(self, config: PolicyNodeConfig) -> None:
+        """A live parameter change (``declare_config`` validated it): ``stage`` applies to the next
+        plan, ``max_steps`` and ``answer_timeout`` at once."""
+        self.config = config
+        self.tracker.requested_stage, self.tracker.max_steps = config.stage, config.max_steps
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_timer(self) -> None:
@@ -159,31 +158,85 @@ class PolicyNode(Node):
             self.get_logger().warning(f"skipped frame ({self.skipped_frames} so far): {error}",
                                       throttle_duration_sec=1.0)
             return
-        pair = self._pairing.add_frame((msg.header.stamp.sec, msg.header.stamp.nanosec), image)
-        if pair is not None and pair[1].step == self._view_step:  # else a late frame of an older view
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if not self.tracker.verified:
+            if self._pacer.add_frame(stamp, image):
+                self._act_if_ready()
+            return
+        pair = self._pairing.add_frame(stamp, image)
+        if pair is None:
+            self._decide_early(stamp, image)
+        elif pair[1].step == self._view_step:  # else a late frame of an older view
             self._pair = pair
             self._act_if_ready()
 
+    def _decide_early(self, stamp: Stamp, image: np.ndarray) -> None:
+        """Sim mode: decide on a frame whose document is still on its way (the sim sends the frame
+        first), so that only the command is left to send when it comes (docs/ros.md, "Latency").
+        At most one frame per sim document is decided early, so a flood of frames costs no more."""
+        policy = self.watcher.policy
+        if policy is None or self.tracker.plan is None or self.tracker.done or self._early_after == self.tracker.sim_step:
+            return
+        self._early_after = self.tracker.sim_step
+        plan = self.tracker.stage_plan
+        try:
+            self._early = (stamp, policy, plan, policy.act(image, plan))
+        except ValueError:
+            return  # acting on it says why
+
     # --- acting -----------------------------------------------------------------------------
     def _act_if_ready(self) -> None:
-        """Act on the current pair if there is a policy, a plan, a running episode and no action in flight."""
+        """Act on the frame of :meth:`_frame_to_act_on` if there is a policy, a plan, a running
+        episode and no action in flight. The command goes out before the status."""
         policy = self.watcher.policy
-        if self._pair is None or policy is None or not self.tracker.ready_to_act():
+        if policy is None or not self.tracker.ready_to_act():
             return
-        frame, _ = self._pair
+        frame = self._frame_to_act_on()
+        if frame is None:
+            return
         try:
-            action, q_values = policy.act(frame, self.tracker.stage_plan)
+            action, q_values = self._decide(policy, frame)
             command = command_for_action(action)
         except ValueError as error:  # a model of another camera size, a stage it was not trained for
             self.get_logger().error(f"the policy cannot act: {error}; waiting for another checkpoint or plan",
                                     throttle_duration_sec=5.0)
-            return  # the pair is kept for the next checkpoint or plan
-        self._pair = None
+            return  # the frame is kept for the next checkpoint or plan
         self._send(command)
+        if self.tracker.verified:
+            self._pair = None
+        else:
+            self._pacer.acted(self._sent_at)
         self.tracker.count_action()
         self._publish_status(command.action, q_values)
         if self.tracker.done:
             self._stop()
+
+    def _decide(self, policy: Policy, frame: np.ndarray) -> tuple[int, list[float]]:
+        """The policy's action and Q-values for ``frame`` (the early decision, if it was for this
+        frame, policy and stage plan)."""
+        early, plan = self._early, self.tracker.stage_plan
+        if (self._pair is not None and early is not None and early[0] == self._pair[1].stamp and early[1] is policy
+                and early[2] == plan):
+            return early[3]
+        return policy.act(frame, plan)
+
+    def _frame_to_act_on(self) -> np.ndarray | None:
+        """Sim mode: the frame of the current pair. Camera mode: the newest frame since the last
+        action, once ``min_action_period`` has passed (until then a timer waits for it)."""
+        if self.tracker.verified:
+            return None if self._pair is None else self._pair[0]
+        wait = self._pacer.wait_time(time.monotonic())
+        if wait == 0.0:
+            return self._pacer.pending
+        if wait < math.inf and self._pace_timer is None:
+            self._pace_timer = self.create_timer(wait, self._on_pace_timer)
+        return None
+
+    def _on_pace_timer(self) -> None:
+        """One-shot: ``min_action_period`` has passed since the last action."""
+        self.destroy_timer(self._pace_timer)
+        self._pace_timer = None
+        self._act_if_ready()
 
     def _send(self, command: Command) -> None:
         self._sent_at = time.monotonic()
@@ -233,6 +286,8 @@ class PolicyNode(Node):
             "reason": self.tracker.reason,
             "skipped_frames": self.skipped_frames,
             "checkpoint_loads": self.watcher.loads,
+            "mode": self.config.mode,
+            "verified": self.tracker.verified,
         }
         self.status_pub.publish(String(data=json.dumps(status)))
 

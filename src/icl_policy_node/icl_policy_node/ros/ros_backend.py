@@ -36,8 +36,9 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from icl_common.core import topics
+from icl_common.core.parameters import check_bounds, parameter
 from icl_instruction_node.core.plan import Plan
-from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS
+from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, SUBSCRIPTION_QOS_CHOICES, MatchingSubscription
 from icl_sim_node.core.rewards import RewardConfig
 from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, TaskRequest
 
@@ -54,14 +55,25 @@ class BackendStopped(RuntimeError):
 class RosBackendConfig:
     """Topics, services and timeouts of the ROS backend."""
 
-    task_topic: str = topics.TRAINING_TASK_TOPIC
-    image_topic: str = topics.CAMERA_TOPIC
-    state_topic: str = topics.SIM_STATE_TOPIC
-    cmd_vel_topic: str = topics.CMD_VEL_TOPIC
-    gripper_service: str = topics.GRIPPER_SERVICE
-    reset_service: str = topics.SIM_RESET_SERVICE
-    answer_timeout: float = 10.0  # seconds for the sim to answer one request
-    retry_period: float = 2.0  # seconds between looks for a sim that went away
+    task_topic: str = parameter(topics.TRAINING_TASK_TOPIC, "ros backend: each episode's plan and reward out "
+                                                            "(latched; start the sim with stages_topic:=training/task)")
+    image_topic: str = parameter(topics.CAMERA_TOPIC, "ros backend: the sim's camera frames in")
+    state_topic: str = parameter(topics.SIM_STATE_TOPIC, "ros backend: the sim's state documents in")
+    cmd_vel_topic: str = parameter(topics.CMD_VEL_TOPIC, "ros backend: motion commands out (Twist)")
+    gripper_service: str = parameter(topics.GRIPPER_SERVICE, "ros backend: the sim's gripper service")
+    reset_service: str = parameter(topics.SIM_RESET_SERVICE, "ros backend: the sim's reset service")
+    answer_timeout: float = parameter(10.0, "ros backend: seconds for the sim to answer one request before the "
+                                            "episode is restarted", above=0.0)
+    retry_period: float = parameter(2.0, "ros backend: seconds between looks for a sim that went away", above=0.0)
+    camera_qos: str = parameter("auto", "ros backend: QoS of the camera subscription: auto (follow what the "
+                                        "publishers offer), sensor_data, reliable or latched",
+                                choices=tuple(SUBSCRIPTION_QOS_CHOICES))
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+        if self.camera_qos not in SUBSCRIPTION_QOS_CHOICES:
+            raise ValueError(f"camera_qos {self.camera_qos!r} is not supported; choose one of "
+                             f"{', '.join(SUBSCRIPTION_QOS_CHOICES)}")
 
 
 Pair = tuple[np.ndarray, SimState]
@@ -93,7 +105,7 @@ class RosBackend:
         self._gripper = node.create_client(SetBool, config.gripper_service)
         self._reset = node.create_client(Trigger, config.reset_service)
         node.create_subscription(String, config.state_topic, self._on_state, LATCHED_QOS)
-        node.create_subscription(Image, config.image_topic, self._on_image, LATCHED_QOS)
+        self.camera = MatchingSubscription(node, Image, config.image_topic, self._on_image, 1, config.camera_qos)
 
     def use(self, encoder: FrozenEncoder, reward: RewardConfig, image_size: int) -> "RosBackend":
         """Set the run's frozen encoder, reward and camera size (what a backend factory does)."""

@@ -2,7 +2,7 @@
 
 ``backend:=inprocess`` trains on local worlds (as ``icl train``); ``backend:=ros`` trains against a
 running sim node (:mod:`icl_policy_node.ros.ros_backend`; start the sim with
-``-p stages_topic:=/training/task``). With ``instruction_from_topic:=true`` the instruction is the
+``-p stages_topic:=training/task``). With ``instruction_from_topic:=true`` the instruction is the
 plan latched on ``/instruction/stages``. Every :class:`~icl_policy_node.core.train_config.TrainConfig` field is
 a parameter too (``-p stage_episodes:=50``). Both backends publish ``/training/progress`` (JSON:
 stage, episode, success_rate, epsilon, sps, ...) after every episode and write the run folder and
@@ -25,6 +25,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from icl_common.core import topics
+from icl_common.core.parameters import parameter
 from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_common.ros.nodes import LATCHED_QOS, declare_config, run_node
 
@@ -37,28 +38,54 @@ from icl_policy_node.training.trainer import EnvBackend, TrainingError
 
 BACKENDS: tuple[str, ...] = ("inprocess", "ros")
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
+#: The parent of the training modules' Python loggers (``icl.train``, ``icl.pretrain``).
+TRAINING_LOGGER = "icl"
 
 
 @dataclass(frozen=True)
 class TrainerNodeConfig(RosBackendConfig):
     """Parameters of the trainer node (the ROS backend's topics and timeouts included)."""
 
-    backend: str = "inprocess"
-    instruction_from_topic: bool = False
-    stages_topic: str = topics.STAGES_TOPIC
-    progress_topic: str = topics.TRAINING_PROGRESS_TOPIC
-    run_dir: str = ""  # "" = <runs_dir>/ICLKitchen-v0__<exp_name>__<seed>__<time>
+    backend: str = parameter("inprocess", "inprocess: train on local worlds (as icl train); ros: against a "
+                                          "running sim node", choices=BACKENDS)
+    instruction_from_topic: bool = parameter(False, "train the first plan latched on stages_topic instead of the "
+                                                    "instruction parameter")
+    stages_topic: str = parameter(topics.STAGES_TOPIC, "plans in, with instruction_from_topic")
+    progress_topic: str = parameter(topics.TRAINING_PROGRESS_TOPIC, "one JSON progress document per episode out")
+    run_dir: str = parameter("", "the run folder to create ('' = <runs_dir>/ICLKitchen-v0__<exp_name>__<seed>__<time>)")
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"unsupported backend {self.backend!r}; supported: {', '.join(BACKENDS)}")
-        if self.answer_timeout <= 0 or self.retry_period <= 0:
-            raise ValueError(f"answer_timeout and retry_period must be > 0, got {self.answer_timeout}, "
-                             f"{self.retry_period}")
+        super().__post_init__()
 
 
 class TrainingStopped(RuntimeError):
     """Raised in the training thread (from the progress callback) when the node shuts down."""
+
+
+class RosLogHandler(logging.Handler):
+    """Forwards Python logging records (the training loop's ``icl.*`` loggers) to a node's rclpy
+    logger, so they reach the console and ``/rosout`` like the node's own messages."""
+
+    def __init__(self, node: Node) -> None:
+        super().__init__(logging.INFO)
+        self._logger = node.get_logger()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            message = f"[{record.name}] {self.format(record)}"
+        except Exception:  # a record whose arguments do not format: logging's own report, no crash
+            self.handleError(record)
+            return
+        if record.levelno >= logging.CRITICAL:
+            self._logger.fatal(message)
+        elif record.levelno >= logging.ERROR:
+            self._logger.error(message)
+        elif record.levelno >= logging.WARNING:
+            self._logger.warning(message)
+        else:
+            self._logger.info(message)
 
 
 class TrainerNode(Node):
@@ -68,6 +95,9 @@ class TrainerNode(Node):
         super().__init__("icl_trainer")
         self.config = declare_config(self, TrainerNodeConfig)
         self.train_config = declare_config(self, TrainConfig)
+        self._log_handler = RosLogHandler(self)  # the training loop logs with Python logging
+        logging.getLogger(TRAINING_LOGGER).addHandler(self._log_handler)
+        logging.getLogger(TRAINING_LOGGER).setLevel(logging.INFO)
         self.exit_code = EXIT_FAILED
         self.stop = threading.Event()
         self._plan_text: str | None = None
@@ -90,7 +120,7 @@ class TrainerNode(Node):
         try:
             self._plan_text = Plan.from_json(msg.data).text
         except InstructionError as error:
-            self.get_logger().error(f"ignoring plan on {self.config.stages_topic}: {error}")
+            self.get_logger().error(f"ignoring plan on {self.resolve_topic_name(self.config.stages_topic)}: {error}")
             return
         self._plan_arrived.set()
 
@@ -98,7 +128,7 @@ class TrainerNode(Node):
         """The instruction to train: the config's, or the first plan latched on the stages topic."""
         if not self.config.instruction_from_topic:
             return self.train_config.instruction
-        self.get_logger().info(f"waiting for a plan on {self.config.stages_topic}")
+        self.get_logger().info(f"waiting for a plan on {self.resolve_topic_name(self.config.stages_topic)}")
         while not self._plan_arrived.wait(0.2):
             if self.stop.is_set():
                 raise TrainingStopped("stopped while waiting for a plan")
@@ -146,11 +176,11 @@ class TrainerNode(Node):
         self.stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=60.0)
+        logging.getLogger(TRAINING_LOGGER).removeHandler(self._log_handler)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``trainer``; a bad parameter exits with status 2 and says which."""
-    logging.basicConfig(level=logging.INFO, format="[%(levelname)s] [%(name)s]: %(message)s")
     return run_node(TrainerNode, "trainer", argv)
 
 

@@ -22,6 +22,7 @@ from icl_policy_node.training.inprocess_backend import InProcessBackend
 from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.training.curriculum import resolve_objects
 from icl_policy_node.core.policy import Policy
+from icl_policy_node.training.stats import spl_term
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,7 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
                 if result.terminated:
                     success = result.success
                     break
-            best = max(1, optimal) if optimal is not None else length
-            results[name].append((success, (best / max(best, length)) if success else 0.0, length))
+            results[name].append((success, spl_term(success, optimal, length), length))
     finally:
         backend.close()
     every = [item for rows in results.values() for item in rows]

@@ -1,155 +1,80 @@
-"""``icl experiments``: the paper's experiments, each a few training runs compared on one figure.
+"""``icl experiments``: the paper's claims as experiment suites, with seeds, budgets and verdicts.
 
-* ``baseline``: curriculum (stage 1 then 2) vs no curriculum (stage 2 from scratch, same budget),
-  both with the paper's neutral reward (positive shaping pays for "find" even without a curriculum)
-* ``reward_shaping``: positive vs neutral reward (curriculum, stage 2)
-* ``objects``: "find" over 3 vs 9 objects (stage 1)
-* ``maxtime``: 100 / 200 / 400 steps per episode (stage 2)
-* ``epsilon``: 0.9 / 0.75 / 0.5 start of the exploration rate (stage 2)
-* ``reward_scaling``: incremental / norm / div10 (stage 2)
+  icl experiments run SUITE [SUITE ...] [--seeds 3] [--budget quick|standard|paper] [--workers 1]
+                      [--ray ADDRESS|auto|local] [--out results]
+  icl experiments report [--out results] [--doc docs/results.md]
+  icl experiments list
 
-Each experiment writes ``<out>/<name>.png`` (success over the last 100 training episodes of the
-compared stage, against the episodes of the whole run) and ``<out>/<name>.json`` (per variant:
-run folder, episodes, final training success, greedy held-out success and SPL, seconds).
-``--budget`` scales every episode budget (1.0 = the preset's), so a reduced version fits a small
-machine.
+Suites: stages (Fig. 5 and forgetting), baseline (Fig. 6, stages 2-4), reward-shaping (Fig. 7),
+objects (Figs. 8-9), sensitivity (Fig. 10), generalization, peer (SB3 DQN), or "all". Each writes
+results/<suite>/ (run folders, summary.json, PNG figures, table.md); re-running skips finished
+runs and resumes killed ones. docs/experiments.md has the details, docs/results.md the verdicts.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import logging
-import math
 import sys
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
-import matplotlib
+from icl_instruction_node.core.plan import InstructionError
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from icl_instruction_node.core.catalogue import PAPER_OBJECTS, PICKABLE  # noqa: E402
-
-from icl_policy_node.core.train_config import PRESETS, ConfigError, TrainConfig, preset  # noqa: E402
-from icl_policy_node.training.evaluate import evaluate  # noqa: E402
-from icl_policy_node.training.metrics import read_metrics, rolling_mean  # noqa: E402
-from icl_policy_node.training.training_run import start_run  # noqa: E402
-
-LOG = logging.getLogger("icl.experiments")
-STAGE2 = "find the bread, take it"
-STAGE1 = "find the bread"
+from icl_policy_node.core.train_config import PRESETS, ConfigError
+from icl_policy_node.training.suite_runner import LocalExecutor, RayExecutor, SuiteError
+from icl_policy_node.training.suites import BUDGETS, SUITES, check_request, run_suite
 
 
-@dataclass(frozen=True)
-class Experiment:
-    """Variants (label -> config changes) trained on one instruction and compared on its last stage."""
-
-    name: str
-    instruction: str
-    variants: dict[str, dict[str, Any]]
-
-
-EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
-    Experiment("baseline", STAGE2, {"ICL": {"reward.shaping": "neutral"},
-                                    "no curriculum": {"curriculum": False, "reward.shaping": "neutral"}}),
-    Experiment("reward_shaping", STAGE2, {"positive": {"reward.shaping": "positive"},
-                                          "neutral": {"reward.shaping": "neutral"}}),
-    Experiment("objects", STAGE1, {"3 objects": {"objects": PAPER_OBJECTS}, "9 objects": {"objects": PICKABLE}}),
-    Experiment("maxtime", STAGE2, {f"maxtime {m}": {"maxtime": m} for m in (100, 200, 400)}),
-    Experiment("epsilon", STAGE2, {f"epsilon {e}": {"epsilon_start": e, "epsilon_restart": min(e, 0.5)}
-                                   for e in (0.9, 0.75, 0.5)}),
-    Experiment("reward_scaling", STAGE2, {s: {"reward.scaling": s} for s in ("incremental", "norm", "div10")}),
-)}
-
-
-def scaled(config: TrainConfig, budget: float) -> TrainConfig:
-    """``config`` with its episode budgets (and checkpoint interval) scaled by ``budget``."""
-    if budget <= 0:
-        raise ConfigError(f"budget must be > 0, got {budget}")
-    return config.replace(stage_episodes=max(1, math.ceil(config.stage_episodes * budget)),
-                          min_stage_episodes=math.ceil(config.min_stage_episodes * budget),
-                          checkpoint_every=max(1, math.ceil(config.checkpoint_every * budget)))
-
-
-def run_experiment(experiment: Experiment, base: TrainConfig, out_dir: Path, eval_episodes: int) -> dict[str, Any]:
-    """Train every variant, evaluate it greedily, write the PNG and JSON; returns the summary."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = {"experiment": experiment.name, "instruction": experiment.instruction, "variants": {}}
-    curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for label, changes in experiment.variants.items():
-        config = base.replace(instruction=experiment.instruction, exp_name=f"{experiment.name}-{_slug(label)}",
-                              **changes)
-        LOG.info("experiment %s, variant %s", experiment.name, label)
-        result = start_run(config, show_progress=False)
-        rows = read_metrics(result.run_dir / "metrics.csv")
-        last_stage = max(row["stage"] for row in rows)
-        final = [row for row in rows if row["stage"] == last_stage]
-        curves[label] = (np.array([row["episode"] for row in final]),
-                         rolling_mean(np.array([row["success"] for row in final]), config.success_window))
-        report = evaluate(result.model_path, episodes=eval_episodes)
-        summary["variants"][label] = {
-            "changes": {k: list(v) if isinstance(v, tuple) else v for k, v in changes.items()},
-            "run_dir": str(result.run_dir), "episodes": len(rows), "final_stage_episodes": len(final),
-            "final_train_success": float(curves[label][1][-1]), "greedy_success": report.success_rate,
-            "greedy_spl": report.spl, "per_object": report.per_object, "seconds": round(result.seconds, 1)}
-    _plot(experiment, curves, out_dir / f"{experiment.name}.png")
-    (out_dir / f"{experiment.name}.json").write_text(json.dumps(summary, indent=2))
-    return summary
-
-
-def _slug(label: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in label)
-
-
-def _plot(experiment: Experiment, curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
-    figure, axes = plt.subplots(figsize=(6, 3.5))
-    for label, (episodes, success) in curves.items():
-        axes.plot(episodes, success, label=label)
-    axes.set_xlabel("episode (whole run)")
-    axes.set_ylabel("success (last 100 episodes)")
-    axes.set_ylim(-0.02, 1.02)
-    axes.grid(alpha=0.3)
-    axes.legend()
-    axes.set_title(f"{experiment.name}: {experiment.instruction}", fontsize=9)
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="icl experiments", description=__doc__.splitlines()[0].replace("``", ""),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n".join(__doc__.splitlines()[2:]))
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="run (or complete) suites")
+    run.add_argument("suites", nargs="+", help=f"{', '.join(SUITES)} or all")
+    run.add_argument("--seeds", type=int, default=3, help="seeds 1..N (default 3)")
+    run.add_argument("--budget", default="standard", help=f"{', '.join(BUDGETS)} (default standard)")
+    run.add_argument("--workers", type=int, default=1, help="local worker processes (0: in this process)")
+    run.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster: HOST:PORT, ray://HOST:PORT, auto, local")
+    run.add_argument("--out", default="results", help="results root (default results/)")
+    run.add_argument("--preset", default="default", help=f"base config: {', '.join(PRESETS)}")
+    run.add_argument("--encoder-weights", help="reuse one pretrained sim encoder instead of pretraining per run")
+    report = commands.add_parser("report", help="write docs/results.md from the summaries")
+    report.add_argument("--out", default="results", help="results root (default results/)")
+    report.add_argument("--doc", default="docs/results.md")
+    commands.add_parser("list", help="the suites and budgets")
+    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``icl experiments [NAME ...] --budget 0.2 --out experiments/``."""
-    parser = argparse.ArgumentParser(prog="icl experiments", description=__doc__.splitlines()[0].replace("``", ""),
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="\n".join(__doc__.splitlines()[2:]).replace("``", ""))
-    parser.add_argument("names", nargs="*", help=f"experiments to run (default: all): {', '.join(EXPERIMENTS)}")
-    parser.add_argument("--budget", type=float, default=1.0, help="scale of every episode budget")
-    parser.add_argument("--preset", default="default", help=f"base config: {', '.join(PRESETS)}")
-    parser.add_argument("--layout", help="world layout (default: the preset's)")
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--encoder-weights", help="reuse a pretrained sim encoder instead of pretraining per run")
-    parser.add_argument("--runs-dir", default="runs/experiments")
-    parser.add_argument("--eval-episodes", type=int, default=60)
-    parser.add_argument("--out", default="experiments", help="folder for the PNGs and JSON summaries")
-    args = parser.parse_args(argv)
+    """Entry point of ``icl experiments``; bad input is one line on stderr and exit status 2."""
+    args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    unknown = [name for name in args.names if name not in EXPERIMENTS]
-    if unknown:
-        print(f"icl experiments: unknown experiment(s) {unknown}; choose from: {', '.join(EXPERIMENTS)}",
-              file=sys.stderr)
-        return 2
+    if args.command == "list":
+        for name, suite in SUITES.items():
+            print(f"{name:<15} {suite.figures:<26} {suite.title}")
+        for name, budget in BUDGETS.items():
+            print(f"budget {name:<9} {budget.note}")
+        return 0
+    if args.command == "report":
+        from icl_policy_node.training.results_doc import render
+
+        Path(args.doc).write_text(render(Path(args.out)))
+        print(f"wrote {args.doc}")
+        return 0
+    names = list(SUITES) if args.suites == ["all"] else args.suites
     try:
-        base = scaled(preset(args.preset), args.budget).replace(
-            seed=args.seed, runs_dir=args.runs_dir,
-            **({"layout": args.layout} if args.layout else {}),
-            **({"encoder_weights": args.encoder_weights} if args.encoder_weights else {}))
-    except ConfigError as error:
+        check_request(names, args.seeds, args.budget)
+        executor = RayExecutor(args.ray) if args.ray else LocalExecutor(args.workers)
+        changes = {"encoder_weights": args.encoder_weights} if args.encoder_weights else {}
+        failed = 0
+        for name in names:
+            summary = run_suite(name, args.budget, args.seeds, Path(args.out), executor, args.preset, changes)
+            failed += len(summary["failed"])
+            print(json.dumps({"suite": name, "folder": summary["folder"], "failed": summary["failed"],
+                              "wall_seconds": summary["wall_seconds"]}))
+    except (SuiteError, ConfigError, InstructionError) as error:
         print(f"icl experiments: {error}", file=sys.stderr)
         return 2
-    for name in args.names or list(EXPERIMENTS):
-        summary = run_experiment(EXPERIMENTS[name], base, Path(args.out), args.eval_episodes)
-        print(json.dumps({k: {"greedy_success": v["greedy_success"], "final_train_success": v["final_train_success"]}
-                          for k, v in summary["variants"].items()}))
-    return 0
+    return 1 if failed else 0

@@ -29,7 +29,7 @@ from icl_policy_node.training.trainer import TrainingError
 #: Flags that set one config field each: flag -> (field, type, help).
 FIELD_FLAGS: dict[str, tuple[str, type, str]] = {
     "--instruction": ("instruction", str, "the instruction to learn (parsed into curriculum stages)"),
-    "--layout": ("layout", str, "world layout (kitchen, galley, island, tiny)"),
+    "--layout": ("layout", str, "world layout (kitchen, galley, island, tiny or gen:SEED)"),
     "--seed": ("seed", int, "seed of everything (torch, numpy, random, world)"),
     "--exp-name": ("exp_name", str, "experiment name used in the run folder's name"),
     "--runs-dir": ("runs_dir", str, "folder that holds the run folders"),

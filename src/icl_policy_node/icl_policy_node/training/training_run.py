@@ -21,12 +21,14 @@ from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
 
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.devices import resolve_device
-from icl_policy_node.core.train_config import TrainConfig
+from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training.curriculum import training_objects
 from icl_policy_node.core.encoders import FrozenEncoder, build_encoder, load_encoder
 from icl_policy_node.training.pretrain import PretrainResult, pretrain_sim_encoder, save_encoder
 from icl_policy_node.training.trainer import CurriculumTrainer, EnvBackend, ProgressCallback
 from icl_sim_node.core.env import ENV_ID
+from icl_sim_node.core.layouts import get_layout
+from icl_sim_node.core.world import WorldConfig
 
 LOG = logging.getLogger("icl.train")
 CONFIG_FILE = "config.json"
@@ -88,14 +90,36 @@ def _run(trainer: CurriculumTrainer, backend: EnvBackend, started: float) -> Run
     return RunResult(trainer.run_dir, trainer.checkpoint_dir / "model.pt", stages, time.perf_counter() - started)
 
 
+def check_config(config: TrainConfig) -> Plan:
+    """Refuse, before any work, what a run would only refuse later (after minutes of encoder
+    pretraining): the world settings (layout, image size), an object the layout lacks, a runs
+    folder that is a file. A :class:`ConfigError` or :class:`InstructionError` names the problem.
+    Returns the instruction's plan."""
+    try:
+        WorldConfig(layout=config.layout, image_size=config.image_size, seed=config.seed)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    plan = parse_instruction(config.instruction)
+    named = {name for target in training_objects(plan, config) for subtask in plan.retarget(target).subtasks
+             for name in subtask.names}
+    present = get_layout(config.layout).objects
+    missing = sorted(named.difference(present))
+    if missing:
+        raise ConfigError(f"layout {config.layout!r} has no {', '.join(map(repr, missing))}; "
+                          f"it has: {', '.join(present)}")
+    runs_dir = Path(config.runs_dir)
+    if runs_dir.exists() and not runs_dir.is_dir():
+        raise ConfigError(f"runs folder {str(runs_dir)!r} is not a folder")
+    return plan
+
+
 def start_run(config: TrainConfig, progress_callback: ProgressCallback | None = None, show_progress: bool = True,
               backend_factory: BackendFactory = _default_backend, run_dir: Path | None = None) -> RunResult:
     """Parse the instruction, build the encoder, create the run folder and train every stage."""
     started = time.perf_counter()
     resolve_device(config.device)  # a missing GPU fails before any work
     torch.set_num_threads(config.torch_threads)
-    plan = parse_instruction(config.instruction)
-    training_objects(plan, config)  # bad objects fail before any work
+    plan = check_config(config)
     encoder, pretrained = prepare_encoder(config)
     run_dir = run_dir or Path(config.runs_dir) / run_name(config)
     run_dir.mkdir(parents=True, exist_ok=False)

@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from icl_common.core.parameters import parameter
+
 SCALINGS: tuple[str, ...] = ("incremental", "norm", "div10")
 SHAPINGS: tuple[str, ...] = ("neutral", "positive")
 #: Largest reward magnitude a config may name, and the least its best stage reward may be: every
@@ -32,10 +34,14 @@ class RewardConfig:
     ``default`` preset uses :data:`SHAPED_REWARD` instead.
     """
 
-    step_penalty: float = -0.05
-    stage_rewards: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0)
-    scaling: str = "incremental"
-    shaping: str = "neutral"
+    step_penalty: float = parameter(-0.05, "paid for every step (before scaling)", low=-MAX_REWARD, high=MAX_REWARD)
+    stage_rewards: tuple[float, ...] = parameter(
+        (5.0, 10.0, 15.0, 20.0), f"paid for completing subtask 1, 2, ... (before scaling); values in "
+        f"[-{MAX_REWARD:g}, {MAX_REWARD:g}], the largest at least {MIN_TOP_REWARD:g}")
+    scaling: str = parameter("incremental", "what every reward is divided by: incremental 1, norm "
+                                            "max(stage_rewards), div10 10", choices=SCALINGS)
+    shaping: str = parameter("neutral", "neutral: only the plan's last subtask pays; positive: every subtask "
+                                        "pays", choices=SHAPINGS)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stage_rewards", tuple(self.stage_rewards))

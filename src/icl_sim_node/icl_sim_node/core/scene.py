@@ -12,7 +12,7 @@ from typing import Mapping
 import numpy as np
 import pybullet
 
-from icl_sim_node.core.layouts import Layout, Rect
+from icl_sim_node.core.layouts import WALL, Layout, Rect
 from icl_sim_node.core.objects import (
     BACKGROUND_SEG_ID, CELL_SIZE, FLOOR_RGBA, ROBOT_RGBA, SEG_IDS, WALL_HEIGHT, WALL_RGBA,
     Part, furniture_parts, item_parts,
@@ -28,6 +28,8 @@ LIGHT_DIRECTION = (0.4, 0.3, 1.0)
 HIDDEN = (0.0, 0.0, -50.0)
 #: Where the held object is shown in the camera frame: metres ahead, and angle below the axis.
 HELD_DISTANCE, HELD_ANGLE_DEG = 0.42, 20.0
+#: Thickness of the tinted skin on each room-facing face of a wall block that faces several sides.
+WALL_SKIN = 0.004
 
 Position = tuple[float, float, float]
 
@@ -123,6 +125,32 @@ class HeldSprites:
             self._client = None
 
 
+def _wall_parts(layout: Layout, rect: Rect) -> tuple[Part, ...]:
+    """A wall block, tinted by the side of the room it stands on (the side its room-facing face
+    looks away from: a wall with the room to its south is the north wall). A block facing the
+    room on several sides (the corner an L-shaped room loses) is grey, with a tinted skin
+    (``WALL_SKIN`` thick, just outside) on each of those faces."""
+    x0, y0, x1, y1 = rect
+    faces = {  # wall side name -> the cells beyond that face
+        "north": [(x, y0 - 1) for x in range(x0, x1 + 1)], "south": [(x, y1 + 1) for x in range(x0, x1 + 1)],
+        "east": [(x0 - 1, y) for y in range(y0, y1 + 1)], "west": [(x1 + 1, y) for y in range(y0, y1 + 1)],
+    }
+    room_sides = [side for side, cells in faces.items() if any(layout.symbol(cell) != WALL for cell in cells)]
+    bounds = rect_bounds(rect)
+    half = ((bounds[2] - bounds[0]) / 2, (bounds[3] - bounds[1]) / 2)
+    if len(room_sides) == 1:
+        return _box(WALL_RGBA[room_sides[0]], (-half[0], -half[1], half[0], half[1]), 0.0, WALL_HEIGHT)
+    z = WALL_HEIGHT / 2
+    skins = {
+        "north": Part("box", (half[0], WALL_SKIN / 2, z), (0, -half[1] - WALL_SKIN / 2, z), WALL_RGBA["north"]),
+        "south": Part("box", (half[0], WALL_SKIN / 2, z), (0, half[1] + WALL_SKIN / 2, z), WALL_RGBA["south"]),
+        "east": Part("box", (WALL_SKIN / 2, half[1], z), (-half[0] - WALL_SKIN / 2, 0, z), WALL_RGBA["east"]),
+        "west": Part("box", (WALL_SKIN / 2, half[1], z), (half[0] + WALL_SKIN / 2, 0, z), WALL_RGBA["west"]),
+    }
+    inner = _box(WALL_RGBA["inner"], (-half[0], -half[1], half[0], half[1]), 0.0, WALL_HEIGHT)
+    return inner + tuple(skins[side] for side in room_sides)
+
+
 class Scene:
     """A layout built in its own PyBullet DIRECT client."""
 
@@ -158,11 +186,9 @@ class Scene:
         floor = rect_bounds((0, 0, layout.width - 1, layout.height - 1))
         _visual_body(self.client, _box(FLOOR_RGBA, floor, -0.02, 0.0), ((floor[0] + floor[2]) / 2, (floor[1] + floor[3]) / 2, 0))
         for rect in layout.walls:
-            side = ("north" if rect[3] == layout.height - 1 else "south" if rect[1] == 0
-                    else "west" if rect[0] == 0 else "east" if rect[2] == layout.width - 1 else "inner")
             bounds = rect_bounds(rect)
             centre = ((bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, 0.0)
-            _visual_body(self.client, _box(WALL_RGBA[side], bounds, 0.0, WALL_HEIGHT), centre)
+            _visual_body(self.client, _wall_parts(layout, rect), centre)
 
     def render(self, x: float, y: float, heading: int, items: Mapping[str, Position | None], size: int,
                held: str | None = None) -> tuple[np.ndarray, np.ndarray]:

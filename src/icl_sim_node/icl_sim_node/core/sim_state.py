@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 from icl_common.core import json_text
+from icl_common.core.topics import SIM_STATE_TOPIC
 from icl_instruction_node.core.plan import InstructionError, Plan, plan_json_object
 
 from icl_sim_node.core.rewards import MAX_REWARD, RewardConfig
@@ -41,14 +42,14 @@ class SimStateError(ValueError):
 def _integer(data: dict[str, Any], name: str, low: int = 0) -> int:
     value = data.get(name)
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_COUNTER:
-        raise SimStateError(f"/sim/state field {name!r} must be an integer in [{low}, {MAX_COUNTER}], got {value!r:.80}")
+        raise SimStateError(f"{SIM_STATE_TOPIC} field {name!r} must be an integer in [{low}, {MAX_COUNTER}], got {value!r:.80}")
     return value
 
 
 def _stamp(value: Any) -> Stamp:
     if (not isinstance(value, (list, tuple)) or len(value) != 2
             or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_COUNTER for v in value)):
-        raise SimStateError(f"/sim/state field 'stamp' must be [sec, nanosec] of two integers >= 0, got {value!r:.80}")
+        raise SimStateError(f"{SIM_STATE_TOPIC} field 'stamp' must be [sec, nanosec] of two integers >= 0, got {value!r:.80}")
     return int(value[0]), int(value[1])
 
 
@@ -56,14 +57,14 @@ def _number(value: Any, name: str) -> float:
     """A JSON number within the reward bound as a float; compared, never converted first, so a
     400-digit int is refused (NaN fails every comparison)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not -MAX_REWARD <= value <= MAX_REWARD:
-        raise SimStateError(f"/sim/state field {name!r} must be a number in [-{MAX_REWARD:g}, {MAX_REWARD:g}], got {value!r:.80}")
+        raise SimStateError(f"{SIM_STATE_TOPIC} field {name!r} must be a number in [-{MAX_REWARD:g}, {MAX_REWARD:g}], got {value!r:.80}")
     return float(value)
 
 
 def _optional(data: dict[str, Any], name: str, kind: type) -> Any:
     value = data.get(name)
     if value is not None and not isinstance(value, kind):
-        raise SimStateError(f"/sim/state field {name!r} must be a {kind.__name__} or null, got {type(value).__name__}")
+        raise SimStateError(f"{SIM_STATE_TOPIC} field {name!r} must be a {kind.__name__} or null, got {type(value).__name__}")
     return value
 
 
@@ -94,21 +95,21 @@ class TaskStatus:
     def from_dict(cls, data: Any) -> "TaskStatus":
         """Read the task object of a document; a bad field is a :class:`SimStateError` naming it."""
         if not isinstance(data, dict):
-            raise SimStateError(f"/sim/state field 'task' must be an object or null, got {type(data).__name__}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} field 'task' must be an object or null, got {type(data).__name__}")
         try:
             plan = Plan.from_dict(data.get("plan"))
         except (InstructionError, RecursionError) as error:
-            raise SimStateError(f"/sim/state field 'task.plan' is not a plan: {error}") from None
+            raise SimStateError(f"{SIM_STATE_TOPIC} field 'task.plan' is not a plan: {error}") from None
         completed = data.get("completed", [])
         if not isinstance(completed, list) or not all(isinstance(k, int) and not isinstance(k, bool)
                                                       and 0 <= k < plan.n_stages for k in completed):
-            raise SimStateError(f"/sim/state field 'task.completed' must list subtask indices, got {completed!r:.80}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} field 'task.completed' must list subtask indices, got {completed!r:.80}")
         flags = {name: data.get(name, False) for name in ("success", "failed")}
         if not all(isinstance(v, bool) for v in flags.values()):
-            raise SimStateError(f"/sim/state fields 'task.success' and 'task.failed' must be booleans, got {flags}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} fields 'task.success' and 'task.failed' must be booleans, got {flags}")
         stage = data.get("stage", -1)
         if isinstance(stage, bool) or not isinstance(stage, int) or not -1 <= stage <= MAX_COUNTER:
-            raise SimStateError(f"/sim/state field 'task.stage' must be an integer >= -1, got {stage!r:.80}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} field 'task.stage' must be an integer >= -1, got {stage!r:.80}")
         return cls(plan, stage, _integer(data, "subtask_index"), tuple(completed), flags["success"],
                    flags["failed"], _optional(data, "reason", str))
 
@@ -149,13 +150,13 @@ class SimState:
     def from_dict(cls, data: Any) -> "SimState":
         """Validate a document; anything malformed is a :class:`SimStateError` naming the field."""
         if not isinstance(data, dict):
-            raise SimStateError(f"/sim/state must be a JSON object, got {type(data).__name__}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} must be a JSON object, got {type(data).__name__}")
         event = data.get("event")
         if event not in SIM_EVENTS:
-            raise SimStateError(f"/sim/state field 'event' must be one of {', '.join(SIM_EVENTS)}, got {event!r:.80}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} field 'event' must be one of {', '.join(SIM_EVENTS)}, got {event!r:.80}")
         state_key = data.get("state_key", [])
         if not isinstance(state_key, list):
-            raise SimStateError(f"/sim/state field 'state_key' must be a list, got {type(state_key).__name__}")
+            raise SimStateError(f"{SIM_STATE_TOPIC} field 'state_key' must be a list, got {type(state_key).__name__}")
         task = data.get("task")
         return cls(step=_integer(data, "step", 1), event=event, episode=_integer(data, "episode"),
                    episode_step=_integer(data, "episode_step"), stamp=_stamp(data.get("stamp", [0, 0])),
@@ -167,11 +168,11 @@ class SimState:
     @classmethod
     def from_json(cls, text: Any) -> "SimState":
         """Parse a ``/sim/state`` message; every failure is a :class:`SimStateError`."""
-        data = json_text.loads(text, "/sim/state", SimStateError)
+        data = json_text.loads(text, SIM_STATE_TOPIC, SimStateError)
         try:
             return cls.from_dict(data)
         except RecursionError:
-            raise SimStateError("/sim/state is nested too deeply") from None
+            raise SimStateError(f"{SIM_STATE_TOPIC} is nested too deeply") from None
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,10 @@ class Action(IntEnum):
 ACTION_NAMES: dict[int, str] = {a.value: a.name.lower() for a in Action}
 
 
+#: The camera image sizes the world renders (pixels per side, both ends included).
+IMAGE_SIZE_RANGE: tuple[int, int] = (16, 1024)
+
+
 def check_action(action: int | np.integer | np.ndarray, n_actions: int = len(Action)) -> int:
     """``action`` (an int, a numpy integer or a 0-d integer array) as an int if it is one of the
     first ``n_actions`` actions, else ValueError."""
@@ -155,8 +159,9 @@ class WorldConfig:
         if not isinstance(self.layout, str):
             raise ValueError(f"layout must be a name, got {self.layout!r}; known: {', '.join(LAYOUTS)}")
         get_layout(self.layout)
-        if not isinstance(self.image_size, int) or not 16 <= self.image_size <= 1024:
-            raise ValueError(f"image_size {self.image_size!r} is not allowed; allowed: an int in 16..1024")
+        low, high = IMAGE_SIZE_RANGE
+        if not isinstance(self.image_size, int) or not low <= self.image_size <= high:
+            raise ValueError(f"image_size {self.image_size!r} is not allowed; allowed: an int in {low}..{high}")
         if not isinstance(self.render_cache_size, int) or self.render_cache_size < 0:
             raise ValueError(f"render_cache_size {self.render_cache_size!r} is not allowed; allowed: an int >= 0")
 

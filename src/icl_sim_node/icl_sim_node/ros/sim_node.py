@@ -1,7 +1,8 @@
 """The ``icl_sim`` node (``ros2 run icl_sim_node sim_node``, ``icl sim``): the kitchen world on ROS.
 
-Publishes ``/camera/image_raw`` (rgb8), ``/odom`` and ``/sim/state`` (JSON, see
-:mod:`icl_sim_node.core.sim_session`) once at start, after every primitive and after every reset
+Publishes ``/camera/image_raw`` (rgb8, frame ``camera_optical_frame``), its ``/camera/camera_info``
+(the render's intrinsics, :mod:`icl_sim_node.core.camera_model`), ``/odom`` and ``/sim/state``
+(JSON, see :mod:`icl_sim_node.core.sim_session`) once at start, after every primitive and after every reset
 (a plan only gives a ``/sim/state`` document); they are latched (transient-local, depth 1), so a node that starts later still gets the current
 frame. Subscribes ``/cmd_vel`` (discrete mode: one Twist = one primitive; continuous mode:
 velocity integrated at ``control_rate_hz``) and ``/instruction/stages`` (the plan whose task
@@ -20,19 +21,20 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.node import Node
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from icl_common.core.log_text import clip
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, SERVICE_QOS, declare_config, run_node, warn_if_domain_open
+from icl_sim_node.core.camera_model import (BASE_FRAME, CAMERA_OPTICAL_FRAME, DISTORTION_MODEL, ODOM_FRAME,
+                                            camera_info_topic, intrinsics)
 from icl_sim_node.core.sim_config import SimNodeConfig
-from icl_sim_node.core.sim_session import WHOLE_PLAN, SimSession
+from icl_sim_node.core.sim_session import SimSession
 from icl_sim_node.core.sim_state import SimState
 from icl_sim_node.core.twist_motion import TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
-CAMERA_FRAME, ODOM_FRAME, BASE_FRAME = "camera", "odom", "base_link"
 #: Seconds between two log lines of the same kind of bad input.
 LOG_THROTTLE_S = 1.0
 
@@ -43,12 +45,14 @@ class SimNode(Node):
     def __init__(self, context: Context | None = None) -> None:
         super().__init__("icl_sim", context=context)
         warn_if_domain_open(self)
-        self.config = declare_config(self, SimNodeConfig)
+        self.config = declare_config(self, SimNodeConfig, on_change=self._on_config)
         world = KitchenWorld(WorldConfig(layout=self.config.layout, image_size=self.config.image_size, seed=self.config.seed))
         self.session = SimSession(world, self.config.reward, self.config.start_set, self.config.seed)
         self._last_stamp_ns = 0
         self._seed_in_use = self.config.seed
         self._image_pub = self.create_publisher(Image, self.config.camera_topic, LATCHED_QOS)
+        self._info_pub = self.create_publisher(CameraInfo, camera_info_topic(self.config.camera_topic), LATCHED_QOS)
+        self._camera_info = self._camera_info_message(self.config.image_size)
         self._odom_pub = self.create_publisher(Odometry, self.config.odom_topic, LATCHED_QOS)
         self._state_pub = self.create_publisher(String, self.config.state_topic, LATCHED_QOS)
         self.create_subscription(Twist, self.config.cmd_vel_topic, self._on_cmd_vel, COMMAND_QOS)
@@ -108,13 +112,15 @@ class SimNode(Node):
         self._publish(document, stamp)
         return response
 
+    def _on_config(self, config: SimNodeConfig) -> None:
+        """A live parameter change (``declare_config`` validated it): ``seed`` and ``task_stage`` are
+        read at the next reset, ``start_set`` and ``reward`` at the next reset or plan, the speed
+        limits at the next Twist."""
+        self.config = config
+        self.session.start_set, self.session.reward = config.start_set, config.reward
+
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        seed = self.get_parameter("seed").value
-        stage = self.get_parameter("task_stage").value
-        if stage < WHOLE_PLAN:  # parameters keep their declared int type; the range is ours to check
-            response.success = False
-            response.message = f"bad parameter task_stage={stage!r}; allowed: -1 (whole plan) or a stage index >= 0"
-            return response
+        seed, stage = self.config.seed, self.config.task_stage
         new_seed = seed if seed != self._seed_in_use else None  # same seed: the episode sequence goes on
         self._seed_in_use = seed
         stamp = self._next_stamp()
@@ -138,11 +144,12 @@ class SimNode(Node):
         return divmod(self._last_stamp_ns, 1_000_000_000)
 
     def _publish(self, document: SimState, stamp: tuple[int, int]) -> None:
-        """The frame of ``document``'s state (stamped ``stamp``), the odometry, then the document."""
+        """The frame of ``document``'s state (stamped ``stamp``), the odometry, the document, then the
+        frame's camera info (last: the policy waits for the document, not for the info)."""
         image = self.session.world.render()
         frame = Image()
         frame.header.stamp.sec, frame.header.stamp.nanosec = stamp
-        frame.header.frame_id = CAMERA_FRAME
+        frame.header.frame_id = CAMERA_OPTICAL_FRAME
         frame.height, frame.width = int(image.shape[0]), int(image.shape[1])
         frame.encoding = "rgb8"
         frame.step = frame.width * 3
@@ -150,6 +157,17 @@ class SimNode(Node):
         self._image_pub.publish(frame)
         self._odom_pub.publish(self._odometry(document.ground_truth["pose"], frame.header.stamp))
         self._state_pub.publish(String(data=document.to_json()))
+        self._camera_info.header.stamp = frame.header.stamp
+        self._info_pub.publish(self._camera_info)
+
+    @staticmethod
+    def _camera_info_message(size: int) -> CameraInfo:
+        """The render's camera model (the header stamp is set per frame)."""
+        camera = intrinsics(size)
+        info = CameraInfo(width=camera.width, height=camera.height, distortion_model=DISTORTION_MODEL,
+                          d=[0.0] * 5, k=camera.k, r=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), p=camera.p)
+        info.header.frame_id = CAMERA_OPTICAL_FRAME
+        return info
 
     @staticmethod
     def _odometry(pose: dict[str, int], stamp: Any) -> Odometry:
