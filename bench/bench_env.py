@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from icl_bringup.core.bench import Figure, write_result
 from icl_sim_node.core.env import ICLKitchenEnv
 
 RESULT = Path(__file__).resolve().parent / "results" / "env.json"
@@ -77,11 +76,12 @@ def main(argv: list[str] | None = None) -> int:
         "task": "kitchen layout, paper instruction stage 4, seeded random actions",
         "steps": args.steps,
         "seed": args.seed,
-        "machine": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count()},
         "sizes": {str(size): measure(size, args.steps, args.seed) for size in args.sizes},
     }
-    RESULT.parent.mkdir(parents=True, exist_ok=True)
-    RESULT.write_text(json.dumps(results, indent=2) + "\n")
+    headline = [Figure(f"env steps/s with the render cache, {size}²", figures["cache_warm_steps_per_s"], "steps/s",
+                       "rendering every step", figures["uncached_steps_per_s"])
+                for size, figures in results["sizes"].items()]
+    write_result(RESULT, results, headline)
     print(json.dumps(results, indent=2))
     return 0
 

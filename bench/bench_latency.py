@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -43,6 +42,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from icl_bringup.core.bench import Figure, load_average, write_result
 from icl_common.core import topics
 from icl_common.core.processes import VENV_BIN, ros_environment, stop_process
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, ContextNode, MatchingSubscription, run_node
@@ -202,7 +202,7 @@ def run_cases(args: argparse.Namespace, frames: list[np.ndarray], folder: Path) 
     echo, and the load average before the run."""
     runs = []
     for run in range(args.runs):
-        load = round(os.getloadavg()[0], 2)
+        load = load_average()
         cases = {}
         for offset, case in enumerate(CASES):
             seconds = over_dds(node_command(case, args.checkpoint.resolve(), args.torch_threads), frames, PAPER_PLAN,
@@ -252,14 +252,18 @@ def main(argv: list[str] | None = None) -> int:
         "what": "camera frame published -> command received (Twist or /gripper request), ms",
         "checkpoint": str(args.checkpoint), "image_size": policy.config.image_size, "encoder": policy.config.encoder,
         "frames": args.frames, "warmup": args.warmup, "seed": args.seed, "torch_threads": args.torch_threads,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
         "in_process": summary(baseline),
         "median_run": median["run"],
         **{case: median[case] for case in CASES},
         "load_average_1min": median["load_average_1min"],
         "runs": runs,
     }
-    args.output.write_text(json.dumps(result, indent=2) + "\n")
+    floor = ("bare rclpy Image -> Twist echo, p95", median["echo"]["p95_ms"])
+    headline = [Figure("frame -> command over DDS, sim mode, p95", median["dds"]["p95_ms"], "ms", *floor),
+                Figure("frame -> command over DDS, camera mode, p95", median["dds_camera"]["p95_ms"], "ms", *floor),
+                Figure("frame -> command over DDS, sim mode, p95", median["dds"]["p95_ms"], "ms",
+                       "Policy.act in one process, p95", result["in_process"]["p95_ms"])]
+    write_result(args.output, result, headline)
     print(json.dumps(result, indent=2))
     return 0
 

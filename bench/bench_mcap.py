@@ -13,9 +13,6 @@ Writes bench/results/mcap.json.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import random
 import statistics
 import tempfile
@@ -26,6 +23,7 @@ from rclpy.expand_topic_name import expand_topic_name
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 
+from icl_bringup.core.bench import Figure, write_result
 from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions
 from icl_common.core.topics import CAMERA_TOPIC
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
@@ -117,11 +115,12 @@ def main() -> int:
         "benchmark": "mcap",
         "what": "payload MB/s of rendered rgb8 frames written to MCAP (1 MiB chunks) vs a raw file write",
         "frames": args.frames, "repeats": args.repeats, "seed": args.seed,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
         "results": results,
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(report, indent=2) + "\n")
+    headline = [Figure(f"MCAP writer, zstd, {size} frames", entry["cases"]["mcap_zstd"]["mb_per_s"], "MB/s",
+                       "raw file write of the same bytes", entry["cases"]["raw_write"]["mb_per_s"])
+                for size, entry in results.items()]
+    write_result(args.output, report, headline)
     return 0
 
 

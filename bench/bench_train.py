@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import tempfile
 import time
@@ -34,6 +32,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from icl_bringup.core.bench import Figure, load_average, write_result
 from icl_instruction_node.core.parser import parse_instruction
 from icl_policy_node.core.encoders import SimCNN, build_encoder
 from icl_policy_node.core.model import MultimodalQNetwork, build_q_network
@@ -165,11 +164,6 @@ def stages_case(config: TrainConfig, previous: bool, folder: Path, pretrain_seco
     return {"run_dir": str(result.run_dir), "wall_s": round(elapsed, 1), "stages": stages}
 
 
-def load_average() -> float:
-    """The 1-minute load average (another job on the machine shows here)."""
-    return round(os.getloadavg()[0], 2)
-
-
 def main() -> None:
     """Run the cases and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -185,8 +179,7 @@ def main() -> None:
     torch.manual_seed(0)
     default = preset("default").replace(torch_threads=args.threads, device="cpu")
     previous = default.replace(**PREVIOUS_DEFAULT)
-    result: dict[str, Any] = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
-                                          "torch_threads": args.threads, "cpus": os.cpu_count()}}
+    result: dict[str, Any] = {"torch_threads": args.threads}
     config = TrainConfig(n_envs=8)
     encoder = build_encoder("sim", SimCNN().state_dict())
     actions = np.random.default_rng(0).integers(0, 3, (args.steps, config.n_envs))
@@ -228,8 +221,12 @@ def main() -> None:
                 name: stages_case(config, name == "previous", Path(folder), pretrain_seconds)
                 for name, config in (("previous", previous), ("default", default))}
             result["stages"]["load_before_after"] = [load, load_average()]
-    RESULT.parent.mkdir(parents=True, exist_ok=True)
-    RESULT.write_text(json.dumps(result, indent=2))
+    updates = result["dqn_updates_per_s"]
+    headline = [Figure("env steps/s with the feature cache", result["env_steps_per_s"]["cached"], "steps/s",
+                       "rendering + encoding every step", result["env_steps_per_s"]["render_encode"]),
+                Figure("DQN update samples/s, default preset", updates["samples_per_s_previous_default"][1],
+                       "samples/s", "the previous default's update", updates["samples_per_s_previous_default"][0])]
+    write_result(RESULT, result, headline)
     print(json.dumps(result, indent=2))
 
 

@@ -57,7 +57,7 @@ def test_an_unknown_benchmark_exits_2_naming_it_and_the_choices(checkout: Path, 
                                                                name: str) -> None:
     status, out, err = run(capsys, "--root", str(checkout), name)
     assert (status, out) == (2, "")
-    assert err == f"icl bench: unknown benchmark {name!r}; available: crash, garbled, good, silent, all\n"
+    assert err == f"icl bench: unknown benchmark {name!r}; available: crash, garbled, good, silent, all, summary\n"
 
 
 def test_a_root_without_benchmarks_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -82,7 +82,9 @@ def test_a_failing_benchmark_exits_1_with_the_reason(checkout: Path, capsys: pyt
 def test_all_runs_every_benchmark_and_reports_each_failure(checkout: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status, out, err = run(capsys, "--root", str(checkout), "all")
     assert status == 1
-    assert json.loads(out) == {"good": {"args": []}}
+    results, collected = out.rsplit("\n", 2)[:2] if out.endswith("\n") else (out, "")
+    assert json.loads(results) == {"good": {"args": []}}
+    assert collected.startswith("headlines collected in") and (checkout / "bench" / "results.json").is_file()
     assert [line.split("'")[1] for line in err.splitlines()] == ["crash", "garbled", "silent"]
 
 
@@ -91,3 +93,36 @@ def test_a_stale_result_does_not_count_as_written(checkout: Path, capsys: pytest
     (checkout / "bench" / "results" / "silent.json").write_text('{"old": true}')
     status, out, err = run(capsys, "--root", str(checkout), "silent")
     assert (status, out) == (1, "") and "did not write" in err
+
+
+def test_write_result_adds_the_machine_and_headline_and_summary_collects_every_benchmark(
+        checkout: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    results = checkout / "bench" / "results"
+    bench.write_result(results / "good.json", {"benchmark": "good"},
+                       [bench.Figure("frames/s", 300.0, "frames/s", "the old way", 100.0)])
+    written = json.loads((results / "good.json").read_text())
+    assert written["headline"] == [{"figure": "frames/s", "value": 300.0, "unit": "frames/s",
+                                    "baseline": "the old way", "baseline_value": 100.0, "ratio": 3.0}]
+    assert {"platform", "python", "cpus", "load_average_1min"} <= set(written["machine"])
+    assert not [path for path in results.iterdir() if path.name.endswith(".tmp")], "a temporary file was left"
+    (results / "garbled.json").write_text("{not json")
+    (results / "silent.json").write_text('{"old": "no headline"}')
+    status, out, err = run(capsys, "--root", str(checkout), "summary")
+    assert (status, err) == (0, "")
+    collected = json.loads((checkout / "bench" / "results.json").read_text())
+    assert json.loads(out) == collected
+    assert collected["good"]["headline"][0]["ratio"] == 3.0
+    assert "not written yet: icl bench crash" in collected["crash"]["missing"]
+    assert "is not JSON" in collected["garbled"]["missing"]
+    assert "has no headline: rerun icl bench silent" in collected["silent"]["missing"]
+    table = (checkout / "docs" / "benchmarks.md").read_text().splitlines()
+    assert "| good | frames/s | 300 frames/s | the old way | 100 frames/s | 3 |" in "\n".join(table)
+    assert sum(line.startswith("|") for line in table) == 2 + 4  # header, rule, one row per benchmark
+
+
+def test_the_repository_results_all_carry_a_headline() -> None:
+    """Every committed ``bench/results/NAME.json`` of a benchmark was written with its headline
+    (``make bench``), so ``docs/benchmarks.md`` shows each against its baseline."""
+    for name in bench.available_benchmarks(bench.DEFAULT_ROOT):
+        data = json.loads(bench.result_path(bench.DEFAULT_ROOT, name).read_text())
+        assert data["headline"] and all(row["baseline_value"] > 0 for row in data["headline"]), name

@@ -273,10 +273,12 @@ POLICY_INPUTS = st.one_of(
 )
 
 
-def test_policy_node_callbacks_are_total(ros_domain: int) -> None:
+@pytest.mark.parametrize("mode", ["sim", "camera"])
+def test_policy_node_callbacks_are_total(ros_domain: int, mode: str) -> None:
     from icl_policy_node.ros.policy_node import PolicyNode
 
-    with node_in_process(ros_domain, PolicyNode, "-p", "max_steps:=25", "-p", "answer_timeout:=0.001") as node:
+    with node_in_process(ros_domain, PolicyNode, "-p", "max_steps:=25", "-p", "answer_timeout:=0.001",
+                         "-p", f"mode:={mode}", "-p", "min_action_period:=0.001") as node:
         published = capture_publishers(node)
         assert node.watcher.policy is not None, "the shipped checkpoint loads"
 

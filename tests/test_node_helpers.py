@@ -37,14 +37,15 @@ def test_domain_exposure_reads_discovery_and_security_as_rcl_does(environment: d
 def test_an_open_domain_gives_one_warning_naming_the_way_to_close_it(monkeypatch: pytest.MonkeyPatch) -> None:
     warnings: list[str] = []
     node = SimpleNamespace(get_logger=lambda: SimpleNamespace(warning=warnings.append),
-                           context=SimpleNamespace(get_domain_id=lambda: 7))
+                           context=SimpleNamespace(get_domain_id=lambda: 7),
+                           resolve_topic_name=lambda name: f"/r1/{name}", resolve_service_name=lambda name: f"/r1/{name}")
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     warn_if_domain_open(node)
     assert warnings == []
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
     warn_if_domain_open(node)
     assert len(warnings) == 1 and warnings[0].startswith("ROS domain 7 is open: ROS_AUTOMATIC_DISCOVERY_RANGE is SUBNET")
-    assert "/cmd_vel" in warnings[0] and "docs/security.md" in warnings[0]
+    assert "/r1/cmd_vel" in warnings[0] and "/r1/sim/reset" in warnings[0] and "docs/security.md" in warnings[0]
 
 
 @pytest.mark.parametrize(("module", "node_class", "ros_args"), [

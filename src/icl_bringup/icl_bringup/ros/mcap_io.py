@@ -43,6 +43,7 @@ from rosbags.rosbag2.errors import ReaderError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosidl_adapter.parser import parse_message_string
 
+from icl_common.core.atomic_files import write_text_atomically
 from icl_common.core.log_text import clip
 
 #: The line that separates the definitions of dependent types in a ``ros2msg`` schema.
@@ -370,18 +371,8 @@ class RecordingWriter:
         self._stream.close()
         self._closed = True
         if self.bag_folder is not None:
-            _write_atomically(self.bag_folder / METADATA_FILE,
+            write_text_atomically(self.bag_folder / METADATA_FILE,
                               _yaml_text({"rosbag2_bagfile_information": metadata}))
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to a new temporary file beside ``path``, sync it and rename it to ``path``."""
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "x", encoding="utf-8") as stream:
-        stream.write(text)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(temporary, path)
 
 
 @dataclass(frozen=True)

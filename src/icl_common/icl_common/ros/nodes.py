@@ -35,6 +35,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.utilities import remove_ros_args
 
+from icl_common.core import topics
 from icl_common.core.parameters import ConfigParameter, config_parameters, replaced
 
 ConfigT = TypeVar("ConfigT")
@@ -316,9 +317,11 @@ def warn_if_domain_open(node: Node) -> None:
     :func:`domain_exposure`); the sim and policy nodes call it at start."""
     exposure = domain_exposure()
     if exposure is not None:
+        cmd_vel = node.resolve_topic_name(topics.CMD_VEL_TOPIC)
+        gripper, reset = (node.resolve_service_name(name) for name in (topics.GRIPPER_SERVICE, topics.SIM_RESET_SERVICE))
         node.get_logger().warning(
             f"ROS domain {node.context.get_domain_id()} is open: {exposure}, and SROS2 security is not "
-            "enforced; any host there can publish /cmd_vel, call /gripper and /sim/reset and set this node's "
+            f"enforced; any host there can publish {cmd_vel}, call {gripper} and {reset} and set this node's "
             "parameters. Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST or enforce security (docs/security.md).")
 
 

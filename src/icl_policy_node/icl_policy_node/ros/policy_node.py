@@ -118,7 +118,8 @@ class PolicyNode(Node):
         try:
             self.tracker.set_plan(Plan.from_json(msg.data))
         except (InstructionError, ValueError) as error:
-            self.get_logger().error(f"ignoring plan on {self.config.stages_topic}: {clip(str(error))}")
+            stages = self.resolve_topic_name(self.config.stages_topic)
+            self.get_logger().error(f"ignoring plan on {stages}: {clip(str(error))}")
             return
         self.get_logger().info(f"new plan, running stage {self.tracker.stage_index}: "
                                f"'{clip(self.tracker.stage_plan.model_text)}'")
@@ -129,7 +130,7 @@ class PolicyNode(Node):
         try:
             state = SimState.from_json(msg.data)
         except SimStateError as error:
-            self.get_logger().error(f"ignoring {self.config.state_topic}: {clip(str(error))}",
+            self.get_logger().error(f"ignoring {self.resolve_topic_name(self.config.state_topic)}: {clip(str(error))}",
                                     throttle_duration_sec=2.0)
             return
         was_done, last_step = self.tracker.done, self.tracker.sim_step
@@ -247,7 +248,8 @@ class PolicyNode(Node):
             self.cmd_pub.publish(twist)
             return
         if not self.gripper.service_is_ready():
-            self.get_logger().warning(f"{self.config.gripper_service} is not available; {command.name} not sent")
+            gripper = self.resolve_service_name(self.config.gripper_service)
+            self.get_logger().warning(f"{gripper} is not available; {command.name} not sent")
             return
         self._gripper_future = self.gripper.call_async(SetBool.Request(data=bool(command.grip)))
         self._gripper_future.add_done_callback(lambda future, name=command.name: self._on_gripper_done(future, name))
@@ -262,7 +264,8 @@ class PolicyNode(Node):
         if self.tracker.in_flight == 0 or time.monotonic() - self._sent_at < self.config.answer_timeout:
             return
         unanswered = self._gripper_future is not None and not self._gripper_future.done()
-        given_up = f"the {self.config.gripper_service} call is given up, " if unanswered else ""
+        gripper = self.resolve_service_name(self.config.gripper_service)
+        given_up = f"the {gripper} call is given up, " if unanswered else ""
         self.get_logger().warning(f"no answer from the sim {self.config.answer_timeout:.1f} s after the last action; "
                                   f"{given_up}acting on the next frame")
         self.tracker.forget_in_flight()

@@ -117,7 +117,8 @@ class RosBackend:
         try:
             state = SimState.from_json(msg.data)
         except SimStateError as error:
-            self.node.get_logger().error(f"ignoring {self.config.state_topic}: {error}", throttle_duration_sec=2.0)
+            state = self.node.resolve_topic_name(self.config.state_topic)
+            self.node.get_logger().error(f"ignoring {state}: {error}", throttle_duration_sec=2.0)
             return
         with self._changed:
             if self._state is not None and state.step <= self._state.step:
@@ -223,10 +224,11 @@ class RosBackend:
                 pair = self._answer_pair(lambda: self._call(self._reset, Trigger.Request()))
                 if pair is not None and pair[1].event == "reset" and self._has_task(pair[1], plan):
                     return pair
+            task = self.node.resolve_topic_name(self.config.task_topic)
+            reset = self.node.resolve_service_name(self.config.reset_service)
             self.node.get_logger().warning(
-                f"the sim did not take the plan {plan.text!r} on {self.config.task_topic} or did not answer "
-                f"{self.config.reset_service} (is it running, with stages_topic:={self.config.task_topic}?); "
-                f"retrying in {self.config.retry_period:.0f} s")
+                f"the sim did not take the plan {plan.text!r} on {task} or did not answer {reset} (is it running, "
+                f"with stages_topic:={task}?); retrying in {self.config.retry_period:.0f} s")
             if self.stop.wait(self.config.retry_period):
                 raise BackendStopped("stop requested")
 

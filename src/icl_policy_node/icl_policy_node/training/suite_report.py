@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from icl_common.core.atomic_files import write_text_atomically  # noqa: E402
 from icl_instruction_node.core.catalogue import PAPER_OBJECTS  # noqa: E402
 from icl_instruction_node.core.parser import PAPER_PLAN, parse_instruction  # noqa: E402
 from icl_instruction_node.core.plan import InstructionError  # noqa: E402
@@ -342,5 +343,5 @@ def write_outputs(folder: Path, header: dict[str, Any], plan: Any, outcomes: dic
     summary.update(results=results, figures=figures, table="table.md",
                    failed=[key for key, run in runs.items() if run.get("status") == "failed"])
     (folder / "table.md").write_text(table(summary, rows))
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    write_text_atomically(folder / "summary.json", json.dumps(summary, indent=2, default=str))
     return summary

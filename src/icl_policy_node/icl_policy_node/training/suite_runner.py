@@ -26,6 +26,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
+from icl_common.core.atomic_files import write_text_atomically
+
 LOG = logging.getLogger("icl.experiments")
 MODEL_FILE = Path("checkpoints") / "model.pt"
 PEER_MODEL_FILE = Path("checkpoints") / "model.zip"
@@ -224,10 +226,7 @@ def write_evaluation(path: Path, report: dict[str, Any], spec: dict[str, Any], t
     successes = int(round(report["success_rate"] * report["episodes"]))
     report = {**report, "successes": successes, "success_ci95": list(wilson_interval(successes, report["episodes"])),
               "spec": spec, "eval_maxtime": task["eval_maxtime"], "eval_seed": task["eval_seed"]}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(path)  # a killed evaluation leaves no half-written JSON
+    write_text_atomically(path, json.dumps(report, indent=2))  # a killed evaluation leaves no half-written JSON
 
 
 class LocalExecutor:

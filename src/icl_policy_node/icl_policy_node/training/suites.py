@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from icl_common.core.atomic_files import write_text_atomically
 from icl_instruction_node.core.catalogue import PAPER_OBJECTS, PICKABLE
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION, PAPER_PLAN
 from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, get_layout
@@ -211,7 +212,7 @@ def run_suite(name: str, budget_name: str = "standard", seeds: int = 3, root: Pa
     base = base_config(suite, budget, preset_name, changes)
     plan = suite.plan(base)
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / SUITE_FILE).write_text(json.dumps({"suite": name, "budget": budget_name, "code_version": version,
+    write_text_atomically(folder / SUITE_FILE, json.dumps({"suite": name, "budget": budget_name, "code_version": version,
                                                  "preset": preset_name}, indent=2))
     started = time.perf_counter()
 

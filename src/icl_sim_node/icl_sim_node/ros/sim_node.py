@@ -97,7 +97,8 @@ class SimNode(Node):
         stamp = self._next_stamp()
         document = self.session.set_plan(msg.data, stamp)
         if document.error:
-            self.get_logger().error(f"plan on {self.config.stages_topic} rejected: {clip(document.error)}",
+            stages = self.resolve_topic_name(self.config.stages_topic)
+            self.get_logger().error(f"plan on {stages} rejected: {clip(document.error)}",
                                     throttle_duration_sec=LOG_THROTTLE_S)
         elif document.task is not None:
             self.get_logger().info(f"task: '{clip(document.task.plan.model_text)}'")
