@@ -142,6 +142,7 @@ DEFAULT_CHECKS: dict[str, Callable[[str], None]] = {
     "checkpoint": _checkpoint,
     "train": _condition_is_false,
     "record": lambda value: _condition_is_false(str(value != "").lower()),
+    "bag": lambda value: _condition_is_false(str(value != "").lower()),
     "discovery_range": _discovery_range,
 }
 
@@ -176,7 +177,8 @@ def test_every_argument_is_documented(arguments: dict) -> None:
 # --- ros2 launch --------------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize(("argument", "named"), [
-    ("layout:=moon", r'Argument "layout" provided value "moon" is not valid. Valid options are: \[.kitchen.'),
+    ("layout:=moon", r"launch argument layout: unknown layout 'moon'; known: kitchen"),
+    ("layout:=gen:9-3", r"launch argument layout: .*gen:9-3"),
     ("log_level:=loud", r'Argument "log_level" provided value "loud" is not valid'),
     ("train:=maybe", r'Argument "train" provided value "maybe" is not valid'),
     ("sim_params:=/no/such/sim.yaml", r"launch argument sim_params: '/no/such/sim.yaml' is not a file"),
@@ -215,11 +217,11 @@ def test_namespace_layout_log_level_record_and_sim_params_apply_to_the_whole_gra
     from mcap.reader import make_reader
 
     environment = sourced_environment(install, ros_domain)
-    recording, sim_params = tmp_path / "run.mcap", tmp_path / "sim.yaml"
+    recording, bag, sim_params = tmp_path / "run.mcap", tmp_path / "bag", tmp_path / "sim.yaml"
     sim_params.write_text((CONFIG / "sim.yaml").read_text().replace("image_size: 128", "image_size: 48"))
     expected = {f"/r1/{name.lstrip('/')}" for name in topics.DESIGN_TOPICS} - {"/r1/training/progress"}
     with launched(environment, "namespace:=/r1", "layout:=tiny", "log_level:=warn", f"record:={recording}",
-                  f"sim_params:={sim_params}") as launch:
+                  f"bag:={bag}", f"sim_params:={sim_params}") as launch:
         listed = until(lambda: ros2(environment, "topic", "list", "--no-daemon", "--spin-time", "3").stdout,
                         lambda out: expected <= set(out.split()), 60, f"the topics {sorted(expected)}")
         assert not {f"/{name.lstrip('/')}" for name in topics.DESIGN_TOPICS} & set(listed.split()), listed
@@ -237,3 +239,7 @@ def test_namespace_layout_log_level_record_and_sim_params_apply_to_the_whole_gra
     with recording.open("rb") as stream:
         recorded = {channel.topic for channel in make_reader(stream).get_summary().channels.values()}
     assert "/r1/sim/state" in recorded and "/sim/state" not in recorded, recorded
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:  # the bag recorder's metadata.yaml, written at the launch's clean stop
+        assert "/r1/sim/state" in {connection.topic for connection in reader.connections}

@@ -173,3 +173,15 @@ def test_the_oracle_demo_takes_generated_kitchens(tmp_path: Path, capsys: pytest
     assert (tmp_path / "oracle_gen_7.png").stat().st_size > 10_000
     assert demo.main(["--layouts", "gen:9-3", "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("icl oracle-demo: --layouts: layout range 'gen:9-3' is reversed")
+
+
+@pytest.mark.ros
+def test_the_sim_node_runs_a_generated_kitchen(ros_domain: int) -> None:
+    """``-p layout:=gen:SEED`` (and so ``ros2 launch ... layout:=gen:SEED``) builds that kitchen."""
+    from icl_sim_node.ros.sim_node import SimNode
+    from ros_harness import node_in_process
+
+    with node_in_process(ros_domain, SimNode, "-p", "layout:=gen:1003", "-p", "image_size:=32") as node:
+        assert node.session.world.layout == get_layout("gen:1003")
+        state = node.session.reset(stamp=(1, 0))
+        assert state.ground_truth["layout"] == "gen:1003"

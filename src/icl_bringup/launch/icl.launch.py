@@ -2,8 +2,8 @@
 
 Starts the sim, instruction and policy nodes (DESIGN.md graph) with this package's parameter files
 (``config/<node>.yaml``), or the ROS-aware trainer instead of the policy (``train:=true``), and the
-MCAP recorder with ``record:=run.mcap``. ``ros2 launch icl_bringup icl.launch.py --show-args``
-lists the arguments; docs/ros.md ("Launch") shows them at work. Arguments given on the command
+MCAP recorder with ``record:=run.mcap`` (a file) or ``bag:=run`` (a rosbag2 bag folder).
+``ros2 launch icl_bringup icl.launch.py --show-args`` lists the arguments; docs/ros.md ("Launch") shows them at work. Arguments given on the command
 line override the parameter files (``layout:=galley`` wins over the ``layout`` in ``sim_params``).
 ``namespace:=/r1`` moves every node and, as their topic and service names are relative, the
 whole graph under ``/r1``. Discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE`` of every node) is the
@@ -23,7 +23,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
-from icl_sim_node.core.layouts import LAYOUTS
+from icl_sim_node.core.layouts import LAYOUTS, get_layout
 
 #: The values rcl takes for ROS_AUTOMATIC_DISCOVERY_RANGE.
 DISCOVERY_RANGES = ["LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT"]
@@ -45,8 +45,9 @@ def launch_arguments() -> list[DeclareLaunchArgument]:
     return [
         DeclareLaunchArgument("namespace", default_value="",
                               description="namespace of every node and so of the graph's topics ('' = the root, /r1 ...)"),
-        DeclareLaunchArgument("layout", default_value="kitchen", choices=list(LAYOUTS),
-                              description="kitchen layout of the sim (and of the trainer's worlds)"),
+        DeclareLaunchArgument("layout", default_value="kitchen",
+                              description=f"kitchen layout of the sim (and of the trainer's worlds): "
+                                          f"{', '.join(LAYOUTS)} or gen:SEED (a generated kitchen)"),
         DeclareLaunchArgument("log_level", default_value="info", choices=LOG_LEVELS,
                               description="log level of every node"),
         DeclareLaunchArgument("use_sim_time", default_value="false", choices=BOOLEANS,
@@ -57,6 +58,9 @@ def launch_arguments() -> list[DeclareLaunchArgument]:
         DeclareLaunchArgument("train", default_value="false", choices=BOOLEANS,
                               description="run the ROS-aware trainer instead of the policy"),
         DeclareLaunchArgument("record", default_value="", description="MCAP file to record the graph's topics to ('' = none)"),
+        DeclareLaunchArgument("bag", default_value="",
+                              description="rosbag2 bag folder (DIR/DIR_0.mcap + metadata.yaml) to record the graph's "
+                                          "topics to, as icl record --bag ('' = none)"),
         DeclareLaunchArgument(
             "discovery_range", default_value=EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"),
             choices=DISCOVERY_RANGES,
@@ -64,9 +68,14 @@ def launch_arguments() -> list[DeclareLaunchArgument]:
     ]
 
 
-def _check_parameter_files(context: LaunchContext) -> list:
-    """Refuse a ``<node>_params`` that names no file (launch_ros would only warn and start the node
-    with its defaults)."""
+def _check_arguments(context: LaunchContext) -> list:
+    """Refuse, before any node starts, a ``layout`` that is no layout (``gen:SEED`` included, so it
+    has no fixed choices) and a ``<node>_params`` that names no file (launch_ros would only warn and
+    start the node with its defaults)."""
+    try:
+        get_layout(LaunchConfiguration("layout").perform(context))
+    except ValueError as error:
+        raise RuntimeError(f"launch argument layout: {error}") from None
     for node in PARAMETER_FILES:
         path = LaunchConfiguration(f"{node}_params").perform(context)
         if not os.path.isfile(path):
@@ -88,10 +97,10 @@ def generate_launch_description() -> LaunchDescription:
     """The graph of DESIGN.md with its launch arguments."""
     layout = {"layout": ParameterValue(LaunchConfiguration("layout"), value_type=str)}
     train = LaunchConfiguration("train")
-    record = LaunchConfiguration("record")
+    record, bag = LaunchConfiguration("record"), LaunchConfiguration("bag")
     return LaunchDescription([
         *launch_arguments(),
-        OpaqueFunction(function=_check_parameter_files),
+        OpaqueFunction(function=_check_arguments),
         SetEnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", LaunchConfiguration("discovery_range")),
         _node("icl_sim_node", "sim_node", "icl_sim", [LaunchConfiguration("sim_params"), layout]),
         _node("icl_instruction_node", "instruction_node", "icl_instruction", [LaunchConfiguration("instruction_params")]),
@@ -102,4 +111,6 @@ def generate_launch_description() -> LaunchDescription:
               condition=IfCondition(train)),
         _node("icl_bringup", "record", "icl_recorder", [], arguments=["-o", record],
               condition=IfCondition(NotEqualsSubstitution(record, ""))),
+        _node("icl_bringup", "record", "icl_bag_recorder", [], arguments=["--bag", bag],
+              condition=IfCondition(NotEqualsSubstitution(bag, ""))),
     ])
