@@ -30,6 +30,12 @@ class Claim:
     note: str = ""  # how the suite tests it, where that is not obvious
 
 
+
+def _training_time(summary: dict[str, Any]) -> str:
+    """The mean training seconds of a suite's finished runs, and how many there are."""
+    seconds = [run["totals"]["seconds"] for run in summary.get("runs", {}).values() if run.get("totals")]
+    return f"{sum(seconds) / len(seconds):.0f} s ({len(seconds)} runs)" if seconds else "–"
+
 def _stage4(s: dict) -> tuple[str, str]:
     result = s["results"]["after"]["4"]["4"]
     return f"stage 4 held-out success {format_result(result)}", _threshold(result)
@@ -177,7 +183,8 @@ def render(root: Path, evidence: tuple[str, ...] = EVIDENCE_BUDGETS) -> str:
              "How the suites run: docs/experiments.md.", "", "## Verdict rule", "",
              f"{VERDICT_RULES} The threshold of the absolute claims is a held-out success of {LEARNED}.", "",
              "## Suites", "",
-             "| suite | figures | budget | seeds | code version | wall time |", "|---|---|---|---|---|---|"]
+             "| suite | figures | budget | seeds | code version | training time per run (mean; runs) |",
+             "|---|---|---|---|---|---|"]
     for name, suite in SUITES.items():
         s = summaries.get(name)
         if s is None or s["_rank"] >= len(evidence):
@@ -185,8 +192,10 @@ def render(root: Path, evidence: tuple[str, ...] = EVIDENCE_BUDGETS) -> str:
             lines.append(f"| {name} | {suite.figures} | {note} | | | |")
         else:
             lines.append(f"| {name} | {suite.figures} | `{s['budget']['name']}` | {len(s['seeds'])} | "
-                         f"`{s['code_version']}` | {s['wall_seconds']:.0f} s |")
-    lines += ["", "## Claims", ""]
+                         f"`{s['code_version']}` | {_training_time(s)} |")
+    lines += ["", "The training time is each run's own (trainer loop, from its last checkpoint; the encoder's "
+              "pretraining and the evaluations are not in it), so it does not depend on how often a suite was "
+              "invoked or how many runs shared the machine.", "", "## Claims", ""]
     for claim in CLAIMS:
         s = summaries.get(claim.suite)
         lines += [f"### {claim.figure} ({claim.suite})", "", f"> {claim.quote}", ""]

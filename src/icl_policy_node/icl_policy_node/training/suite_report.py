@@ -97,12 +97,13 @@ def _band(axes: Any, curves: list[tuple[np.ndarray, np.ndarray]], label: str) ->
         axes.fill_between(grid, low, high, color=line.get_color(), alpha=0.2)
 
 
-def _finish(figure: Any, axes_list: Any, path: Path, xlabel: str = "episode of the stage") -> str:
+def _finish(figure: Any, axes_list: Any, path: Path, xlabel: str = "episode of the stage",
+            ylabel: str = "training success (rolling)") -> str:
     for axes in np.ravel(axes_list):
         axes.set_ylim(-0.02, 1.02)
         axes.grid(alpha=0.3)
         axes.set_xlabel(xlabel, fontsize=8)
-        axes.set_ylabel("success (rolling)", fontsize=8)
+        axes.set_ylabel(ylabel, fontsize=8)
         if axes.get_legend_handles_labels()[0]:
             axes.legend(fontsize=7)
     figure.tight_layout()
@@ -150,7 +151,7 @@ def _forgetting_figure(path: Path, after: dict[str, dict[str, dict[str, Any]]], 
             axes.errorbar(ks, rates, yerr=errors, marker="o", capsize=3, label=f"stage {j}'s text")
     axes.set_xticks(range(1, n + 1))
     axes.set_title(title, fontsize=9)
-    return _finish(figure, axes, path, "after training stage")
+    return _finish(figure, axes, path, "after training stage", "held-out greedy success (95 % CI, seeds pooled)")
 
 
 def _stages_suite(folder: Path, s: dict, runs: dict, window: int) -> tuple[dict, list[Row], list[str]]:
