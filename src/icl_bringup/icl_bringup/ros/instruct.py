@@ -14,7 +14,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
 from rclpy.expand_topic_name import expand_topic_name
@@ -61,25 +61,27 @@ def _instruction(value: str) -> str:
     return value
 
 
+def _checked_name(name: str, typed: str, validate: Callable[[str], object], error: type[Exception],
+                  kind: str) -> str:
+    """``name`` if ``validate`` takes it, else argparse's error naming what the user ``typed`` with
+    rclpy's reason (its first line)."""
+    try:
+        validate(name)
+    except error as problem:
+        reason = str(problem).splitlines()[0].removeprefix(f"Invalid {kind}: ").rstrip(":")
+        raise argparse.ArgumentTypeError(f"bad {kind} {typed!r}: {reason}") from problem
+    return name
+
+
 def _topic_name(value: str) -> str:
     """argparse type of the ``--*-topic`` options: a valid ROS 2 topic name."""
-    try:
-        validate_topic_name(value)
-    except InvalidTopicNameException as error:
-        reason = str(error).splitlines()[0].removeprefix("Invalid topic name: ").rstrip(":")
-        raise argparse.ArgumentTypeError(f"bad topic name {value!r}: {reason}") from error
-    return value
+    return _checked_name(value, value, validate_topic_name, InvalidTopicNameException, "topic name")
 
 
 def _namespace(value: str) -> str:
     """argparse type of ``--namespace``: a valid ROS 2 namespace (a leading ``/`` is added, as for a node)."""
     namespace = value if value.startswith("/") else f"/{value}"
-    try:
-        validate_namespace(namespace)
-    except InvalidNamespaceException as error:
-        reason = str(error).splitlines()[0].removeprefix("Invalid namespace: ").rstrip(":")
-        raise argparse.ArgumentTypeError(f"bad namespace {value!r}: {reason}") from error
-    return namespace
+    return _checked_name(namespace, value, validate_namespace, InvalidNamespaceException, "namespace")
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
