@@ -82,7 +82,7 @@ def test_a_failing_benchmark_exits_1_with_the_reason(checkout: Path, capsys: pyt
 def test_all_runs_every_benchmark_and_reports_each_failure(checkout: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status, out, err = run(capsys, "--root", str(checkout), "all")
     assert status == 1
-    results, collected = out.rsplit("\n", 2)[:2] if out.endswith("\n") else (out, "")
+    results, collected = out.rstrip("\n").rsplit("\n", 1)  # the JSON, then where the headlines went
     assert json.loads(results) == {"good": {"args": []}}
     assert collected.startswith("headlines collected in") and (checkout / "bench" / "results.json").is_file()
     assert [line.split("'")[1] for line in err.splitlines()] == ["crash", "garbled", "silent"]
