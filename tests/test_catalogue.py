@@ -3,9 +3,33 @@ from __future__ import annotations
 
 import pytest
 
-from icl_instruction_node.core.catalogue import ALL_OBJECTS, PAPER_OBJECTS, PICKABLE, RECEPTACLES, place_relation
+from icl_instruction_node.core.catalogue import (
+    ALL_OBJECTS,
+    FILLABLE,
+    OPENABLE,
+    PAPER_OBJECTS,
+    PICKABLE,
+    POUR_TARGETS,
+    RECEPTACLES,
+    SOURCES,
+    SUBSTANCES,
+    TOGGLEABLE,
+    WASHABLE,
+    WATER_TAP,
+    default_source,
+    place_relation,
+    pour_substance,
+)
 from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, LAYOUTS, Layout, get_layout
-from icl_sim_node.core.objects import BACKGROUND_SEG_ID, COLOURS, FURNITURE, SEG_IDS, furniture_parts, item_parts
+from icl_sim_node.core.objects import (
+    BACKGROUND_SEG_ID,
+    COLOURS,
+    FURNITURE,
+    ITEM_RECEPTACLES,
+    SEG_IDS,
+    furniture_parts,
+    item_parts,
+)
 from icl_sim_node.core.world import KitchenWorld, WorldConfig, WorldState
 
 
@@ -16,7 +40,7 @@ def test_every_catalogue_object_has_a_unique_segmentation_id_and_colour() -> Non
 
 
 def test_every_object_has_a_distinct_shape() -> None:
-    shapes = {name: tuple((p.geometry, p.size) for p in item_parts(name)) for name in PICKABLE + ("plate",)}
+    shapes = {name: tuple((p.geometry, p.size) for p in item_parts(name)) for name in PICKABLE + ITEM_RECEPTACLES}
     shapes |= {name: tuple((p.geometry, p.size) for p in furniture_parts(name, 0.25, 0.25)) for name in FURNITURE}
     assert set(shapes) == set(ALL_OBJECTS)
     assert len(set(shapes.values())) == len(ALL_OBJECTS)
@@ -46,8 +70,30 @@ def test_every_object_of_a_layout_can_be_seen_from_some_free_pose(layout: str) -
         assert seen == set(world.objects)
 
 
-def test_place_relation_is_in_for_the_fridge_only() -> None:
-    assert [place_relation(r) for r in RECEPTACLES] == ["in"] + ["on"] * (len(RECEPTACLES) - 1)
+def test_place_relation_is_in_for_containers_and_under_for_the_coffee_machine() -> None:
+    relations = {r: place_relation(r) for r in RECEPTACLES}
+    assert [r for r, relation in relations.items() if relation == "in"] == ["fridge", "cabinet", "fruit bowl"]
+    assert [r for r, relation in relations.items() if relation == "under"] == ["coffee machine"]
+    assert relations["table"] == relations["sink"] == relations["cutting board"] == "on"
+    with pytest.raises(ValueError, match="unknown receptacle 'mug'; supported: fridge"):
+        place_relation("mug")
+
+
+def test_object_state_tables_name_world_objects_of_the_right_kind() -> None:
+    assert set(OPENABLE) | set(TOGGLEABLE) <= set(RECEPTACLES) and WATER_TAP in TOGGLEABLE
+    assert set(FILLABLE) | set(SOURCES) | set(WASHABLE) <= set(PICKABLE)
+    assert set(POUR_TARGETS) <= set(PICKABLE) and set(SOURCES.values()) == set(SUBSTANCES)
+    assert ALL_OBJECTS[:16] == PICKABLE[:9] + RECEPTACLES[:7]  # the paper's segmentation ids first
+
+
+def test_pours_come_from_sources_and_fillables() -> None:
+    assert [pour_substance(s) for s in ("kettle", "cereal box", "milk carton", "cup")] == ["water", "cereal", "milk",
+                                                                                          "water"]
+    assert [default_source(s) for s in SUBSTANCES] == ["kettle", "cereal box", "milk carton"]
+    with pytest.raises(ValueError, match="nothing pours from 'bread'"):
+        pour_substance("bread")
+    with pytest.raises(ValueError, match="unknown substance 'juice'; supported: water, cereal, milk"):
+        default_source("juice")
 
 
 def test_layouts_are_chosen_by_name_or_seed() -> None:

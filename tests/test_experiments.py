@@ -160,3 +160,18 @@ def test_baseline_runs_without_curriculum_get_the_episodes_icl_played(tmp_path: 
         assert played <= config["stage_episodes"] * k < played + k  # its budget: stage_episodes x stages
         assert scratch["totals"]["episodes"] <= config["stage_episodes"] * k
         assert summary["results"][f"stage{k}"]["played"]["icl"] == [played]
+
+
+def test_the_table1_suite_trains_every_table1_instruction_on_its_own_object_in_a_full_kitchen() -> None:
+    from icl_instruction_node.core.parser import TABLE_I, parse_instruction
+    from icl_policy_node.training.training_run import check_config
+
+    suite = SUITES["table1"]
+    for budget in ("quick", "standard"):
+        base = suites.base_config(suite, suites.BUDGETS[budget])
+        specs = suite.plan(base).specs
+        assert [spec.changes["instruction"] for spec in specs] == list(TABLE_I)
+        for spec in specs:
+            config = base.replace(**spec.changes)
+            assert config.objects == () and config.layout == "kitchen"
+            assert check_config(config) == parse_instruction(spec.changes["instruction"])  # the kitchen has every object

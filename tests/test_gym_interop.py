@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 from icl_sim_node import ENV_ID, MAX_EPISODE_STEPS
 from icl_sim_node.core.env import ICLKitchenEnv
+from icl_sim_node.core.world import N_AGENT_ACTIONS
 
 SMALL = {"layout": "tiny", "image_size": 32}
 
@@ -65,30 +66,30 @@ def test_actions_outside_the_space_are_refused_naming_the_allowed_ones(action: o
         env.step(action)  # type: ignore[arg-type]
 
 
-def test_fixed_action_space_keeps_five_actions_and_masks_the_stages_own() -> None:
+def test_fixed_action_space_keeps_every_agent_action_and_masks_the_stages_own() -> None:
     masks = []
     for stage in (1, 2, 3, 4):
         env = gymnasium.make(ENV_ID, **SMALL, stage=stage, fixed_action_space=True)
-        assert env.action_space == gymnasium.spaces.Discrete(5)
-        masks.append(env.unwrapped.action_masks().tolist())
+        assert env.action_space == gymnasium.spaces.Discrete(N_AGENT_ACTIONS) == gymnasium.spaces.Discrete(10)
+        masks.append(np.flatnonzero(env.unwrapped.action_masks()).tolist())
         check_env(env.unwrapped)
         env.close()
-    assert masks == [[True, True, True, False, False], [True, True, True, True, False],
-                     [True, True, True, True, False], [True] * 5]
+    assert masks == [[0, 1, 2], [0, 1, 2, 3], [0, 1, 2, 3], [0, 1, 2, 3, 4]]
     # default mode: the space is the stage's, and every action in it is unmasked
     assert ICLKitchenEnv(**SMALL, stage=2).action_masks().tolist() == [True] * 4
 
 
 def test_fixed_action_space_carries_out_an_action_the_stage_does_not_offer() -> None:
-    fixed = ICLKitchenEnv(**SMALL, stage=1, fixed_action_space=True)  # "find the bread": no pick
+    fixed = ICLKitchenEnv(**SMALL, stage=1, fixed_action_space=True)  # "find the bread": no pick, no wash
     staged = ICLKitchenEnv(**SMALL, stage=1)
-    for env in (fixed, staged):
-        env.reset(seed=0)
-    _, _, _, _, info = fixed.step(np.array(3))
-    assert info["outcome"]["action"] == 3 and info["outcome"]["event"] in {"picked", "failed"}
-    assert info["steps"] == 1
-    with pytest.raises(ValueError, match="action 3 is not allowed"):
-        staged.step(3)
+    staged.reset(seed=0)
+    for action, done in ((3, "picked"), (9, "washed")):
+        fixed.reset(seed=0)
+        _, _, _, _, info = fixed.step(np.array(action))
+        assert info["outcome"]["action"] == action and info["outcome"]["event"] in {done, "failed"}
+        assert info["steps"] == 1
+        with pytest.raises(ValueError, match=f"action {action} is not allowed"):
+            staged.step(action)
 
 
 def test_stable_baselines3_dqn_learns_predicts_and_moves_to_the_next_stage() -> None:

@@ -27,6 +27,7 @@ from icl_common.core import topics
 from icl_instruction_node.core.catalogue import ALL_OBJECTS
 from icl_instruction_node.core.parser import MAX_LENGTH, PAPER_INSTRUCTION, PAPER_PLAN
 from icl_instruction_node.core.plan import SUBTASK_TYPES, Plan
+from icl_sim_node.core.sim_session import SERVICE_ACTIONS, takes_bool
 from icl_sim_node.core.sim_state import SimState, TaskStatus
 from ros_harness import capture_publishers, node_in_process, resolved
 
@@ -100,7 +101,7 @@ def twists() -> st.SearchStrategy[Twist]:
 SIM_INPUTS = st.one_of(
     st.tuples(st.just("plan"), json_texts(PLANS)),
     st.tuples(st.just("cmd_vel"), twists()),
-    st.tuples(st.just("gripper"), st.booleans()),
+    st.tuples(st.sampled_from(list(SERVICE_ACTIONS)), st.booleans()),
     st.tuples(st.just("reset"), st.none()),
 )
 
@@ -122,8 +123,10 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
                 node._on_cmd_vel(value)
                 if motion_mode == "continuous":
                     node._on_control_tick()
-            elif kind == "gripper":
-                response = node._on_gripper(SetBool.Request(data=value), SetBool.Response())
+            elif kind in SERVICE_ACTIONS:
+                service = SetBool if takes_bool(kind) else Trigger
+                request = service.Request(**({"data": value} if service is SetBool else {}))
+                response = node._on_interaction(kind, request, service.Response())
                 assert isinstance(response.success, bool) and response.message
             else:
                 assert node._on_reset(Trigger.Request(), Trigger.Response()).success

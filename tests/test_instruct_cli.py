@@ -36,7 +36,7 @@ def test_prints_the_plan_of_the_paper_example_and_errors(ros_domain: int) -> Non
         rejected = instruct(ros_domain, "find the pot, turn it on")
         assert rejected.returncode == 1
         assert rejected.stdout == ""
-        assert rejected.stderr.startswith("error: unsupported object 'pot'")
+        assert rejected.stderr.startswith("error: cannot switch on 'pot' in clause 'turn it on'")
 
 
 def test_no_instruction_node_is_a_clear_error(ros_domain: int) -> None:

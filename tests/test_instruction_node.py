@@ -24,7 +24,7 @@ BAD_INPUTS = {
     "find the br\u00e9ad": "unsupported character '\\xe9'",
     "find the bread \U0001f35e": "unsupported character '\\U0001f35e'",
     '{"text": "find the bread"}': "looks like JSON",
-    "wash it": "unsupported verb 'wash'",
+    "slice it": "unsupported verb 'slice'",
 }
 
 

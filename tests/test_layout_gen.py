@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from icl_bringup.core import oracle_demo as demo
-from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE, RECEPTACLES
+from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE, RECEPTACLES, can_hold
 from icl_sim_node.core import layout_gen
 from icl_sim_node.core.env import ICLKitchenEnv
 from icl_sim_node.core.layout_check import solving_poses
@@ -16,20 +16,23 @@ from icl_sim_node.core.layout_gen import MAX_SIDE, MIN_SIDE, generate, validate
 from icl_sim_node.core.layouts import (
     GEN_HELDOUT_SEEDS, GEN_TRAIN_SEEDS, MAX_GEN_RANGE, MAX_GEN_SEED, Layout, get_layout, parse_layouts,
 )
-from icl_sim_node.core.objects import ITEM_SURFACES
+from icl_sim_node.core.objects import ITEM_SURFACES, ITEMS
 from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, WorldState
 
 #: 100 training seeds and 100 held-out seeds.
 SEEDS = [*GEN_TRAIN_SEEDS[:100], *GEN_HELDOUT_SEEDS[:100]]
+#: The seeds whose kitchens the render-based check solves: every other one, 50 of each part (the
+#: check renders once per pose it tries, about 250 times per kitchen of 23 objects).
+SOLVED_SEEDS = SEEDS[::2]
 
 
-def test_200_seeds_are_valid_and_solvable_for_every_template() -> None:
-    """Each of 200 seeds builds a valid kitchen (``get_layout`` validates: bounds, all 16 objects,
+def test_200_seeds_are_valid_and_100_solvable_for_every_template() -> None:
+    """Each of 200 seeds builds a valid kitchen (``get_layout`` validates: bounds, all 23 objects,
     furniture against the walls and tables off them, items on item surfaces, a free cell beside
-    every item and piece, one connected free floor) in which every template is solvable.
+    every item and piece, one connected free floor), and in 100 of them every template is solvable.
 
-    The templates: find X and go to X for all 16 objects; find X, take it; find X, take it, go to R;
-    and find X, take it, go to R, place it in/on R for all 9 x 7 (X, R). :func:`solving_poses`
+    The templates: find X and go to X for all 23 objects; find X, take it; find X, take it, go to R;
+    and find X, take it, go to R, place it in/on/under R for all 12 x 11 (X, R). :func:`solving_poses`
     finds, with the world's own transition and reach rules, a pose that sees and reaches every
     object, one that picks each X and one that places each X on each R; with the connected floor
     that solves every template from every free pose, and each shorter template is a prefix of the
@@ -37,16 +40,15 @@ def test_200_seeds_are_valid_and_solvable_for_every_template() -> None:
     confirms it with full searches. Visibility is measured on the segmentation render, so reaching
     every object also shows that every segmentation id is drawn.
     """
-    shapes, sides = set(), set()
-    for seed in SEEDS:
+    layouts = [get_layout(f"gen:{seed}") for seed in SEEDS]
+    assert all(set(layout.objects) == set(ALL_OBJECTS) for layout in layouts)
+    assert {side for layout in layouts for side in (layout.width - 2, layout.height - 2)} == set(range(MIN_SIDE, MAX_SIDE + 1))
+    assert {len(layout.walls) > 4 for layout in layouts} == {True, False}  # an L-shaped room has more wall blocks
+    for seed in SOLVED_SEEDS:
         with KitchenWorld(WorldConfig(layout=f"gen:{seed}", image_size=16, render_cache_size=0)) as world:
-            layout = world.layout
-            assert set(layout.objects) == set(ALL_OBJECTS)
             poses = solving_poses(world)
-            assert len(poses) == len(ALL_OBJECTS) + len(PICKABLE) * (1 + len(RECEPTACLES))
-            sides |= {layout.width - 2, layout.height - 2}
-            shapes.add(len(layout.walls) > 4)  # an L-shaped room has more wall blocks than four
-    assert sides == set(range(MIN_SIDE, MAX_SIDE + 1)) and shapes == {True, False}
+            holdable = sum(can_hold(receptacle, item) for item in PICKABLE for receptacle in RECEPTACLES)
+            assert len(poses) == len(ALL_OBJECTS) + len(PICKABLE) + holdable
 
 
 def test_the_oracle_solves_the_longest_templates_from_every_start() -> None:
@@ -79,8 +81,8 @@ def test_a_seed_gives_the_same_kitchen_every_time_and_seeds_differ() -> None:
         assert (first.plan, dict(first.items)) == (second.plan, dict(second.items))
         assert get_layout(f"gen:{seed}").name == f"gen:{seed}"
     assert len({generate(seed).plan for seed in range(100)}) == 100
-    assert _fingerprint(generate(0)) == "8fa3f5dbfff6607c"
-    assert _fingerprint(generate(1000)) == "1e229521c896e5ab"
+    assert _fingerprint(generate(0)) == "57fb67f282b5d68c"
+    assert _fingerprint(generate(1000)) == "90d057ca6165d791"
 
 
 def test_training_and_held_out_seeds_are_disjoint() -> None:
@@ -90,10 +92,22 @@ def test_training_and_held_out_seeds_are_disjoint() -> None:
 
 def test_items_stand_on_item_surfaces_and_every_piece_keeps_a_place_cell() -> None:
     layout = get_layout("gen:3")
-    for item, cell in layout.item_cells.items():
+    standing = {item: layout.item_cells[item] for item in layout.items}
+    for item, cell in standing.items():
         assert layout.furniture_at(cell) in ITEM_SURFACES, item
-    for receptacle in set(layout.furniture) - {"fridge"}:
-        assert layout.place_cell(receptacle) not in layout.item_cells.values()
+    for receptacle in set(layout.furniture) & set(ITEM_SURFACES):
+        assert layout.place_cell(receptacle) not in standing.values()
+
+
+def test_generated_kitchens_put_table1_objects_where_they_belong() -> None:
+    """A cabinet against a wall, the pot on the stove, the coffee machine on a countertop, the apple
+    in the fruit bowl and the milk carton in the fridge, in every one of 100 kitchens."""
+    for seed in range(100):
+        layout = generate(seed)
+        assert dict(layout.item_containers) == {"apple": "fruit bowl", "milk carton": "fridge"}
+        assert {layout.furniture_at(layout.item_cells[item]) for item in ("pot", "coffee machine")} == {"stove", "countertop"}
+        assert layout.furniture_at(layout.item_cells["pot"]) == "stove"
+        assert len(layout.items) == len(ITEMS) - 2 and "cabinet" in layout.furniture
 
 
 def test_a_failed_validation_is_an_error_naming_the_seed_and_the_check(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -103,11 +117,18 @@ def test_a_failed_validation_is_an_error_naming_the_seed_and_the_check(monkeypat
     plan = list(generate(0).plan)
     plan[-3] = "#C" + plan[-3][2:]  # shut in the south-west corner cell
     plan[-2] = "#.C" + plan[-2][3:]
-    shut = Layout("gen:0", tuple(plan), generate(0).items)
+    shut = Layout("gen:0", tuple(plan), generate(0).items, generate(0).item_containers)
     with pytest.raises(ValueError, match="'gen:0' failed validation: the free floor is not one connected region"):
         validate(shut, 0)
-    monkeypatch.setattr(layout_gen, "_place_items", lambda room, draw: {})
-    with pytest.raises(ValueError, match=r"^generated layout 'gen:3' failed validation: missing object\(s\) bowl, "):
+    place_items = layout_gen._place_items
+    monkeypatch.setattr(layout_gen, "_place_items", lambda room, draw: {
+        item: cell for item, cell in place_items(room, draw).items() if item not in ("bowl", "fruit bowl")})
+    with pytest.raises(ValueError, match=r"^generated layout 'gen:3' failed validation: layout 'gen:3': item 'apple' "
+                                         r"starts in the fruit bowl, which the layout does not have$"):
+        generate(3)
+    monkeypatch.setattr(layout_gen, "_place_items", lambda room, draw: {
+        item: cell for item, cell in place_items(room, draw).items() if item not in ("bowl", "vase")})
+    with pytest.raises(ValueError, match=r"^generated layout 'gen:3' failed validation: missing object\(s\) bowl, vase$"):
         generate(3)
 
 
@@ -163,7 +184,7 @@ def test_walls_of_an_l_shaped_room_are_tinted_by_the_side_they_face() -> None:
         def centre(pose: Pose) -> np.ndarray:
             return world.render_state(WorldState(pose))[12, 16]
         assert np.array_equal(centre(Pose(10, 3, 0)), centre(Pose(14, 8, 0)))  # notch, east wall
-        assert np.array_equal(centre(Pose(13, 7, 3)), centre(Pose(5, 2, 3)))  # notch, south wall
+        assert np.array_equal(centre(Pose(13, 7, 3)), centre(Pose(9, 2, 3)))  # notch, south wall
         assert not np.array_equal(centre(Pose(10, 3, 0)), centre(Pose(13, 7, 3)))
 
 

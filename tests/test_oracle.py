@@ -7,7 +7,7 @@ import random
 import pytest
 
 from icl_instruction_node.core.parser import PAPER_PLAN, parse_instruction
-from icl_instruction_node.core.plan import Pick, Place, Plan
+from icl_instruction_node.core.plan import Pick, Plan
 from icl_sim_node.core.layouts import LAYOUTS
 from icl_sim_node.core.oracle import Oracle, shortest_actions
 from icl_sim_node.core.tasks import TaskVerifier
@@ -77,8 +77,8 @@ def test_shortest_actions_from_the_middle_of_an_episode() -> None:
 
 
 def test_oracle_says_none_for_an_impossible_plan() -> None:
-    impossible = Plan("take the bread, put the apple on the table",
-                      (Pick("bread"), Place("apple", "table", "on")))
+    # the bread cannot be put down (the plan places nothing), so the vase is never picked up
+    impossible = Plan("take the bread, take the vase", (Pick("bread"), Pick("vase")))
     with KitchenWorld(WorldConfig(layout="tiny", image_size=32)) as world:
         world.reset(seed=1)
         assert shortest_actions(world, impossible) is None

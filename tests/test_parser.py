@@ -50,7 +50,7 @@ def test_plan_survives_json() -> None:
     assert back == plan and (back.text, back.stages) == (PAPER_EXAMPLE, TABLE_II)
 
 
-# Table I: the two the world can do, and the first unsupported part of each of the others.
+# Table I: #1 and #2 are the paper's pick-and-place tasks (all eight: test_table1_parse.py).
 TABLE_I_PLANS = {
     PAPER_EXAMPLE: (
         Find("bread"),
@@ -65,26 +65,6 @@ TABLE_I_PLANS = {
         Place("apple", "plate", "on"),
     ),
 }
-TABLE_I_ERRORS = {
-    "Identify the stove, turn it on, go to the pot, and pour water into it.": (
-        "unsupported verb 'turn' in clause 'turn it on'"
-    ),
-    "Search for the cup, take it, go to the sink, and fill the cup with water.": (
-        "unsupported verb 'fill' in clause 'fill the cup with water'"
-    ),
-    "Spot the refrigerator, open it, find the milk carton, and take it out.": (
-        "unsupported verb 'open' in clause 'open it'"
-    ),
-    "Locate the cereal box, pick it up, then find the bowl and pour cereal into it.": (
-        "unsupported object 'cereal box' in clause 'Locate the cereal box'"
-    ),
-    "Identify the fruit bowl, pick an apple, wash it in the sink, and place it on the cutting board.": (
-        "unsupported object 'fruit bowl' in clause 'Identify the fruit bowl'"
-    ),
-    "Spot the coffee machine, turn it on, find a mug, and place it under the coffee dispenser.": (
-        "unsupported object 'coffee machine' in clause 'Spot the coffee machine'"
-    ),
-}
 
 
 @pytest.mark.parametrize("text", TABLE_I_PLANS)
@@ -92,25 +72,17 @@ def test_table_i_runnable(text: str) -> None:
     assert parse_instruction(text).subtasks == TABLE_I_PLANS[text]
 
 
-@pytest.mark.parametrize("text", TABLE_I_ERRORS)
-def test_table_i_unsupported(text: str) -> None:
-    with pytest.raises(InstructionError) as raised:
-        parse_instruction(text)
-    assert str(raised.value).startswith(TABLE_I_ERRORS[text])
-    assert "supported:" in str(raised.value)
-
-
 @pytest.mark.parametrize(
     ("clause", "named"),
     [
-        ("wash it", "unsupported verb 'wash'"),
         ("slice it", "unsupported verb 'slice'"),
-        ("turn it on", "unsupported verb 'turn'"),
-        ("pour water into it", "unsupported verb 'pour'"),
-        ("take it out", "unexpected words 'out'"),
-        ("place it on the cutting board", "unsupported object 'cutting board'"),
-        ("place it under the sink", "unsupported relation 'under'"),
+        ("turn it on", "cannot switch on 'apple' in clause 'turn it on'; switchable: stove, sink, coffee machine"),
+        ("pour water into it", "cannot pour into 'apple' in clause 'pour water into it'; containers: cup, mug"),
+        ("take it out", "no container named in clause 'take it out' and none was found or opened before"),
+        ("place it under the sink", "unsupported relation 'under' for 'sink' in clause 'place it under the sink'; "
+                                    "supported: in, on"),
         ("place it in front of the sink", "unsupported relation 'in front of'"),
+        ("place it below the sink", "unsupported relation 'below'"),
     ],
 )
 def test_table_i_parts_after_a_valid_start(clause: str, named: str) -> None:
@@ -118,29 +90,30 @@ def test_table_i_parts_after_a_valid_start(clause: str, named: str) -> None:
         parse_instruction(f"find the apple, pick it up, {clause}")
 
 
-@pytest.mark.parametrize(
-    ("phrase", "name"),
-    [
-        ("the pot", "pot"),
-        ("the milk carton", "milk carton"),
-        ("a carton of milk", "milk carton"),
-        ("the cereal box", "cereal box"),
-        ("the fruit bowl", "fruit bowl"),
-        ("the cutting board", "cutting board"),
-        ("the coffee machine", "coffee machine"),
-        ("the coffee dispenser", "coffee dispenser"),
-        ("water", "water"),
-        ("the pots", "pot"),
-        ("the banana", "banana"),
-        ("the red apple", "red apple"),
-    ],
-)
+@pytest.mark.parametrize(("phrase", "name"), [("water", "water"), ("the waters", "water"), ("the banana", "banana"),
+                                              ("the red apple", "red apple")])
 def test_objects_the_world_lacks(phrase: str, name: str) -> None:
     with pytest.raises(InstructionError) as raised:
         parse_instruction(f"go to {phrase}")
     message = str(raised.value)
     assert f"unsupported object {name!r}" in message
     assert all(obj in message for obj in ALL_OBJECTS)
+
+
+@pytest.mark.parametrize(
+    ("phrase", "name"),
+    [
+        ("the pot", "pot"), ("the pots", "pot"), ("the cooking pot", "pot"),
+        ("the milk carton", "milk carton"), ("a carton of milk", "milk carton"), ("the milk", "milk carton"),
+        ("the cereal box", "cereal box"), ("a box of cereal", "cereal box"), ("the cereal", "cereal box"),
+        ("the fruit bowl", "fruit bowl"), ("a bowl of fruit", "fruit bowl"),
+        ("the cutting board", "cutting board"), ("the chopping board", "cutting board"),
+        ("the coffee machine", "coffee machine"), ("the coffee maker", "coffee machine"),
+        ("the coffee dispenser", "coffee machine"), ("the cabinet", "cabinet"),
+    ],
+)
+def test_table_i_objects_are_world_objects(phrase: str, name: str) -> None:
+    assert parse_instruction(f"go to {phrase}").subtasks == (Goto(name),)
 
 
 def test_it_is_the_last_named_object_for_pick() -> None:

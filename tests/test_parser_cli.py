@@ -42,8 +42,8 @@ def test_icl_parse_runs_from_the_dispatcher() -> None:
     result = subprocess.run([str(icl), "parse", "find", "the", "mug"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert Plan.from_json(result.stdout).subtasks == (Find("mug"),)
-    failed = subprocess.run([str(icl), "parse", "go to the pot"], capture_output=True, text=True, timeout=60)
-    assert failed.returncode == 1 and "unsupported object 'pot'" in failed.stderr
+    failed = subprocess.run([str(icl), "parse", "go to the water"], capture_output=True, text=True, timeout=60)
+    assert failed.returncode == 1 and "unsupported object 'water'" in failed.stderr
 
 
 @pytest.mark.parametrize(("argv", "message"), [

@@ -31,7 +31,8 @@ VOCABULARY = sorted(
 )
 word_salad = st.lists(st.sampled_from(VOCABULARY), max_size=25).map(" ".join)
 OBJECT_NAMES = sorted(" ".join(p) for p in OBJECT_FORMS) + ["it", "them"]
-RELATION_WORDS = sorted(" ".join(p) for p in RELATION_PHRASES) + ["up", "down", "to"]
+RELATION_WORDS = sorted(" ".join(p) for p in RELATION_PHRASES) + [
+    "up", "down", "to", "with", "at", "from", "out", "out of", "with water in", "from the kettle into"]
 object_phrase = st.tuples(st.sampled_from(sorted(DETERMINERS | {""})), st.sampled_from(OBJECT_NAMES)).map(" ".join)
 clause_rest = st.one_of(
     word_salad,

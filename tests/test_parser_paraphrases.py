@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from icl_instruction_node.core.parser import parse_instruction
-from icl_instruction_node.core.plan import Find, Goto, Pick, Place, Subtask
+from icl_instruction_node.core.plan import Fill, Find, Goto, Open, Pick, Place, Pour, Subtask, SwitchOn, TakeOut, Wash
 
 F, P, G = Find, Pick, Goto
 BREAD_TO_FRIDGE = (P("bread"), G("fridge"), Place("bread", "fridge", "in"))
@@ -70,6 +70,17 @@ PARAPHRASES: list[tuple[str, tuple[Subtask, ...]]] = [
     ),
     ("FIND THE BREAD, TAKE IT", (F("bread"), P("bread"))),
     ("  find   the  bread ,  take   it  ", (F("bread"), P("bread"))),
+    # Table I verbs
+    ("switch the stove on", (SwitchOn("stove"),)),
+    ("turn on the kitchen sink", (SwitchOn("sink"),)),
+    ("find the fridge and open it", (F("fridge"), Open("fridge"))),
+    ("grab the teacup, fill it with water", (P("cup"), Fill("cup"))),
+    ("pour milk into the bowl", (Pour("milk carton", "bowl"),)),
+    ("rinse the apple", (Wash("apple"),)),
+    ("wash the potatoes in the sink", (Wash("potato"),)),
+    ("take out the milk carton from the fridge", (TakeOut("milk carton", "fridge"),)),
+    ("open the fridge, then take the milk carton out", (Open("fridge"), TakeOut("milk carton", "fridge"))),
+    ("grab the coffee mug, put it under the coffee maker", (P("mug"), Place("mug", "coffee machine", "under"))),
 ]
 
 
@@ -98,6 +109,14 @@ CANONICAL: list[tuple[str, str]] = [
     ("grab the apple, go to the sink, and put it down", "take the apple, go to the sink, and place the apple on it"),
     ("take the mug, put it in the sink, take the kettle, put it on the stove",
      "take the mug, place the mug in the sink, take the kettle, and place the kettle on the stove"),
+    ("switch the stove on", "turn on the stove"),
+    ("rinse the apple", "wash the apple in the sink"),
+    ("take out the milk carton from the fridge", "take the milk carton out of the fridge"),
+    ("open the fridge, then remove the milk", "open the fridge, take the milk carton out of the fridge"),
+    ("grab the cup, fill it up", "take the cup, fill it with water"),
+    ("take the cup, fill it, pour it into the pot", "take the cup, fill it with water, and pour water from the cup "
+                                                    "into the pot"),
+    ("find a mug, place it beneath the coffee dispenser", "find the mug, place the mug under the coffee machine"),
 ]
 
 

@@ -74,10 +74,10 @@ def test_commands_follow_the_design_mapping() -> None:
     assert (command_for_action(0).linear_x, command_for_action(0).angular_z) == (FORWARD_SPEED, 0.0)
     assert command_for_action(1).angular_z == pytest.approx(math.pi / 2) == TURN_RATE
     assert command_for_action(2).angular_z == pytest.approx(-math.pi / 2)
-    assert [command_for_action(a).is_motion for a in range(5)] == [True, True, True, False, False]
-    assert (command_for_action(np.int64(3)).grip, command_for_action(4).grip) == (True, False)
-    with pytest.raises(ValueError, match="unknown action 5"):
-        command_for_action(5)
+    assert [command_for_action(a).is_motion for a in range(10)] == [True] * 3 + [False] * 7
+    calls = [(command_for_action(a).service, command_for_action(a).data) for a in (np.int64(3), *range(4, 10))]
+    assert calls == [("gripper", True), ("gripper", False), ("open", True), ("toggle", True), ("fill", None),
+                     ("pour", None), ("wash", None)]
 
 
 def test_tracker_runs_the_last_stage_by_default_and_a_chosen_one_on_request() -> None:

@@ -138,7 +138,7 @@ def test_plans_that_cannot_run_here_are_error_documents_not_crashes() -> None:
 
 def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:
     session.reset(seed=0)
-    success, message, document = session.gripper(pick=False)
+    success, message, document = session.interact("gripper", data=False)
     assert (success, message) == (False, "hand empty")
     assert document.outcome["event"] == "failed"
 

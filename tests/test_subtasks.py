@@ -13,13 +13,19 @@ from icl_instruction_node.core.plan import (
     MAX_SUBTASKS,
     MAX_TEXT_LENGTH,
     SUBTASK_TYPES,
+    Fill,
     Find,
     Goto,
     InstructionError,
+    Open,
     Pick,
     Place,
     Plan,
+    Pour,
     Subtask,
+    SwitchOn,
+    TakeOut,
+    Wash,
 )
 
 TABLE_II = (
@@ -29,6 +35,9 @@ TABLE_II = (
     "find the bread, take it, go to the fridge, and place the bread inside",
 )
 PAPER_SUBTASKS = (Find("bread"), Pick("bread"), Goto("fridge"), Place("bread", "fridge", "in"))
+#: One of each Table I verb.
+TABLE_I_SUBTASKS = (Open("fridge"), SwitchOn("stove"), Fill("cup"), Pour("kettle", "pot"), Wash("apple"),
+                    TakeOut("milk carton", "fridge"), Place("mug", "coffee machine", "under"))
 
 
 @dataclass(frozen=True)
@@ -37,9 +46,25 @@ class FakeState:
 
     held: str | None = None
     placed: dict[str, str] = field(default_factory=dict)
+    opened: frozenset[str] = frozenset()
+    switched_on: frozenset[str] = frozenset()
+    contents: dict[str, str] = field(default_factory=dict)
+    dirty: frozenset[str] = frozenset()
 
     def receptacle_of(self, item: str) -> str | None:
         return self.placed.get(item)
+
+    def is_open(self, name: str) -> bool:
+        return name in self.opened
+
+    def is_on(self, name: str) -> bool:
+        return name in self.switched_on
+
+    def contents_of(self, container: str) -> str | None:
+        return self.contents.get(container)
+
+    def is_dirty(self, name: str) -> bool:
+        return name in self.dirty
 
 
 @dataclass(frozen=True)
@@ -83,7 +108,7 @@ def test_pick_needs_the_object_in_hand_and_place_on_the_receptacle() -> None:
 
 def test_each_verb_needs_its_actions_beyond_motion() -> None:
     assert (Find("bread").actions, Goto("fridge").actions) == (frozenset(), frozenset())
-    assert (Pick("bread").actions, Place("bread", "fridge", "in").actions) == ({3}, {4})
+    assert (Pick("bread").actions, Place("bread", "fridge", "in").actions) == ({3}, {3, 4})  # a place may pick
     assert [PAPER_PLAN.stage(k).n_actions for k in range(4)] == [3, 4, 4, 5]
 
 
@@ -157,10 +182,12 @@ def test_plans_know_what_may_be_picked_and_placed() -> None:
 
 
 def test_from_dict_dispatches_on_the_verb() -> None:
-    assert list(SUBTASK_TYPES) == ["find", "pick", "goto", "place"]
-    for subtask in PAPER_SUBTASKS:
+    assert list(SUBTASK_TYPES) == ["find", "pick", "goto", "place", "open", "switch_on", "fill", "pour", "wash",
+                                   "take_out"]
+    for subtask in PAPER_SUBTASKS + TABLE_I_SUBTASKS:
         assert Subtask.from_dict(subtask.to_dict()) == subtask
-    with pytest.raises(InstructionError, match="unsupported verb 'fly'; supported: find, pick, goto, place"):
+        assert Subtask.from_dict(json.loads(json.dumps(subtask.to_dict()))) == subtask
+    with pytest.raises(InstructionError, match="unsupported verb 'fly'; supported: find, pick, goto, place, open"):
         Subtask.from_dict({"verb": "fly", "object": "bread"})
 
 
@@ -168,7 +195,35 @@ def test_from_dict_dispatches_on_the_verb() -> None:
     ({"verb": "find", "object": "bread", "receptacle": "fridge"}, "verb 'find' takes no receptacle or relation"),
     ({"verb": "pick", "object": "fridge"}, "unsupported object 'fridge' for 'pick'; supported: bowl, bread"),
     ({"verb": "place", "object": "bread", "receptacle": "mug", "relation": "in"}, "unsupported receptacle 'mug'"),
-    ({"verb": "place", "object": "bread", "receptacle": "sink", "relation": "under"}, "unsupported relation 'under'"),
+    ({"verb": "place", "object": "bread", "receptacle": "sink", "relation": "under"},
+     "unsupported relation 'under' for 'place'; supported: in, on"),
+    ({"verb": "place", "object": "mug", "receptacle": "coffee machine", "relation": "on"},
+     "unsupported relation 'on' for 'place'; supported: under"),
+    ({"verb": "open", "object": "table"}, "unsupported object 'table' for 'open'; supported: fridge, cabinet"),
+    ({"verb": "open", "object": "fridge", "relation": "in"}, "verb 'open' takes no receptacle or relation"),
+    ({"verb": "switch_on", "object": "bread"}, "unsupported object 'bread' for 'switch_on'; supported: stove, sink"),
+    ({"verb": "fill", "object": "bread", "receptacle": "sink"}, "unsupported object 'bread' for 'fill'"),
+    ({"verb": "fill", "object": "cup", "receptacle": "table"},
+     "unsupported receptacle 'table' for 'fill'; supported: sink"),
+    ({"verb": "fill", "object": "cup"}, "unsupported receptacle None for 'fill'"),
+    ({"verb": "fill", "object": "cup", "receptacle": "sink", "relation": "in"}, "verb 'fill' takes no relation"),
+    ({"verb": "pour", "object": "bread", "receptacle": "pot", "relation": "in"},
+     "unsupported object 'bread' for 'pour'"),
+    ({"verb": "pour", "object": "kettle", "receptacle": "bread", "relation": "in"},
+     "unsupported receptacle 'bread' for 'pour'; supported: cup, mug, pot, bowl"),
+    ({"verb": "pour", "object": "cup", "receptacle": "cup", "relation": "in"},
+     "unsupported receptacle 'cup' for 'pour'; supported: mug, pot, bowl"),
+    ({"verb": "pour", "object": "kettle", "receptacle": "pot", "relation": "on"},
+     "unsupported relation 'on' for 'pour'; supported: in"),
+    ({"verb": "pour", "object": "kettle", "receptacle": "pot"}, "unsupported relation None for 'pour'"),
+    ({"verb": "wash", "object": "bread", "receptacle": "sink"}, "unsupported object 'bread' for 'wash'"),
+    ({"verb": "wash", "object": "apple", "receptacle": "stove"}, "unsupported receptacle 'stove' for 'wash'"),
+    ({"verb": "take_out", "object": "fridge", "receptacle": "fridge"}, "unsupported object 'fridge' for 'take_out'"),
+    ({"verb": "take_out", "object": "milk carton", "receptacle": "sink"},
+     "unsupported receptacle 'sink' for 'take_out'; supported: fridge, cabinet"),
+    ({"verb": "take_out", "object": "milk carton", "receptacle": "fridge", "relation": "in"},
+     "verb 'take_out' takes no relation"),
+    ({"verb": "take_out", "object": "milk carton"}, "unsupported receptacle None for 'take_out'"),
     ({"verb": "find"}, "malformed subtask"),
     (["find", "bread"], "malformed subtask"),
 ])
@@ -178,7 +233,8 @@ def test_bad_subtasks_name_the_bad_part(data: Any, message: str) -> None:
 
 
 def test_the_largest_plan_within_the_caps_fits_the_json_cap() -> None:
-    widest = Plan("\u202e" * MAX_TEXT_LENGTH, (Place("potato", "countertop", "on"),) * MAX_SUBTASKS)
+    longest = Place("milk carton", "cutting board", "on")  # the longest surface of any subtask (42 characters)
+    widest = Plan("\u202e" * MAX_TEXT_LENGTH, (longest,) * MAX_SUBTASKS)
     assert len(widest.to_json()) < MAX_JSON_LENGTH and len(widest.model_text) < MAX_TEXT_LENGTH
     assert Plan.from_json(widest.to_json()) == widest
 
@@ -203,3 +259,66 @@ def test_plans_over_the_caps_or_unreadable_are_refused_naming_why(text: str, mes
 def test_the_parser_refuses_more_clauses_than_a_plan_holds() -> None:
     with pytest.raises(InstructionError, match=f"a plan has at most {MAX_SUBTASKS} subtasks; this one has 20"):
         parse_instruction(", ".join(["find the cup"] * 20))
+
+
+def test_table_i_verbs_verify_the_state_they_name() -> None:
+    world = FakeWorld()
+    assert Open("fridge").verify(world, FakeState(opened=frozenset({"fridge"})))
+    assert not Open("fridge").verify(world, FakeState(opened=frozenset({"cabinet"})))
+    assert SwitchOn("stove").verify(world, FakeState(switched_on=frozenset({"stove"})))
+    assert not SwitchOn("stove").verify(world, FakeState(switched_on=frozenset({"sink"})))
+    assert Fill("cup").verify(world, FakeState(contents={"cup": "water"}))
+    assert not Fill("cup").verify(world, FakeState(contents={"mug": "water"}))
+    assert Pour("kettle", "pot").verify(world, FakeState(contents={"pot": "water"}))
+    assert not Pour("cereal box", "bowl").verify(world, FakeState(contents={"bowl": "milk"}))
+    assert Pour("cereal box", "bowl").verify(world, FakeState(contents={"bowl": "cereal"}))
+    assert Wash("apple").verify(world, FakeState(dirty=frozenset({"potato"})))
+    assert not Wash("apple").verify(world, FakeState(dirty=frozenset({"apple"})))
+    assert TakeOut("milk carton", "fridge").verify(world, FakeState(held="milk carton"))
+    assert not TakeOut("milk carton", "fridge").verify(world, FakeState(held="apple"))
+    assert Place("mug", "coffee machine", "under").verify(world, FakeState(placed={"mug": "coffee machine"}))
+
+
+def test_table_i_verbs_need_their_action_ids() -> None:
+    assert [s.actions for s in TABLE_I_SUBTASKS] == [{5}, {6}, {3, 6, 7}, {3, 8}, {3, 6, 9}, {3}, {3, 4}]
+    assert [Plan.of([s]).n_actions for s in TABLE_I_SUBTASKS] == [6, 7, 8, 9, 10, 4, 5]
+
+
+def test_table_i_surfaces_say_it_after_a_clause_about_the_same_object() -> None:
+    first = [s.surface(None) for s in TABLE_I_SUBTASKS]
+    assert first == ["open the fridge", "turn on the stove", "fill the cup with water", "pour water into the pot",
+                     "wash the apple in the sink", "take the milk carton out of the fridge",
+                     "place the mug under the coffee machine"]
+    after = [Open("fridge").surface(Find("fridge")), SwitchOn("stove").surface(Find("stove")),
+             Fill("cup").surface(Pick("cup")), Pour("kettle", "pot").surface(Goto("pot")),
+             Wash("apple").surface(Pick("apple")), TakeOut("milk carton", "fridge").surface(Find("milk carton")),
+             Place("mug", "coffee machine", "under").surface(SwitchOn("coffee machine"))]
+    assert after == ["open it", "turn it on", "fill it with water", "pour water into it", "wash it in the sink",
+                     "take it out", "place the mug under it"]
+    assert Fill("cup").surface(Goto("sink")) == "fill the cup with water"
+    assert Pour("kettle", "pot").surface(Find("kettle")) == "pour water into the pot"  # "it" means the target
+    assert Pour("cup", "pot").surface(None) == "pour water from the cup into the pot"  # not the default source
+    assert Pour("cereal box", "bowl").surface(Find("bowl")) == "pour cereal into it"
+
+
+def test_plans_aggregate_what_table_i_verbs_pick_pour_open_and_wash() -> None:
+    plan = Plan.of(TABLE_I_SUBTASKS)
+    assert plan.picks == {"cup", "kettle", "apple", "milk carton", "mug"}
+    assert plan.pours == {("kettle", "pot")} and plan.opens == {"fridge"} and plan.washes == {"apple"}
+    assert plan.places == {("mug", "coffee machine")}
+    assert PAPER_PLAN.pours == PAPER_PLAN.opens == PAPER_PLAN.washes == frozenset()
+    assert Plan.from_json(plan.to_json()) == plan and Plan.from_json(plan.to_json()).stages == plan.stages
+
+
+def test_retarget_replaces_the_object_and_the_receptacle_of_table_i_verbs() -> None:
+    assert Pour("kettle", "pot").retarget("pot", "bowl") == Pour("kettle", "bowl")
+    assert Pour("kettle", "pot").retarget("kettle", "cereal box") == Pour("cereal box", "pot")
+    assert TakeOut("milk carton", "fridge").retarget("fridge", "cabinet") == TakeOut("milk carton", "cabinet")
+    assert Fill("cup").retarget("cup", "mug") == Fill("mug")
+    assert Open("fridge").retarget("fridge", "cabinet") == Open("cabinet")
+    assert Place("cup", "sink", "on").retarget("sink", "coffee machine") == Place("cup", "coffee machine", "under")
+    assert Place("cup", "coffee machine", "under").retarget("coffee machine", "fridge") == Place("cup", "fridge", "in")
+    with pytest.raises(InstructionError, match="unsupported receptacle 'table' for 'fill'; supported: sink"):
+        Fill("cup").retarget("sink", "table")
+    with pytest.raises(InstructionError, match="unsupported object 'bread' for 'wash'"):
+        Wash("apple").retarget("apple", "bread")

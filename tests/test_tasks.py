@@ -113,7 +113,7 @@ def test_picking_the_wrong_object_fails_the_episode(world: KitchenWorld) -> None
 
 
 def test_placing_on_the_wrong_receptacle_fails_the_episode(world: KitchenWorld) -> None:
-    verifier = verifier_at(world, PAPER_PLAN, BELOW_BREAD)
+    verifier = verifier_at(world, PAPER_PLAN, Pose(6, 7, 1))  # the bread and the table's top in reach
     verifier.update(world, world.step(Action.PICK))
     event = verifier.update(world, world.step(Action.PLACE))
     assert event.failed and "placed 'bread' on 'table'; the plan places bread on fridge" in event.reason

@@ -32,6 +32,9 @@ def test_tokenize_lowercases_and_drops_punctuation_and_stop_words() -> None:
 
 def test_stop_words_keep_every_word_the_parser_needs() -> None:
     assert {"in", "on", "inside", "into", "onto", "to", "up", "it"}.isdisjoint(STOP_WORDS)
+    table_i = {"open", "turn", "switch", "fill", "with", "water", "pour", "cereal", "milk", "wash", "rinse", "out",
+               "from", "under", "beneath", "carton", "machine", "dispenser", "board", "cabinet", "pot"}
+    assert table_i <= content_words() and table_i.isdisjoint(STOP_WORDS)
     assert not STOP_WORDS & content_words()
     assert {"the", "a", "and", "then", "please"} <= STOP_WORDS
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from icl_instruction_node.core.catalogue import PICKABLE
+from icl_instruction_node.core.catalogue import PAPER_PICKABLE, PICKABLE
 from icl_instruction_node.core.parser import parse_instruction
 from icl_instruction_node.core.plan import InstructionError
 from icl_policy_node.training import train_cli
@@ -112,12 +112,13 @@ def test_success_counts_episodes_in_the_order_they_started() -> None:
 
 
 def test_objects_by_name_or_count() -> None:
-    assert resolve_objects("9") == PICKABLE
+    assert resolve_objects("9") == PAPER_PICKABLE == PICKABLE[:9]
     assert resolve_objects(" bowl, bread ,vase") == ("bowl", "bread", "vase")
     with pytest.raises(InstructionError, match="unknown object\\(s\\) 'spoon'; supported: bowl"):
         resolve_objects("bowl,spoon")
-    with pytest.raises(InstructionError, match="object count 10 out of range; choose 1..9"):
-        resolve_objects("10")
+    assert resolve_objects("12") == PICKABLE
+    with pytest.raises(InstructionError, match="object count 13 out of range; choose 1..12"):
+        resolve_objects("13")
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -178,7 +178,7 @@ def test_render_state_of_a_key_matches_stepping_there(world: KitchenWorld) -> No
     at(world, BELOW_BREAD).step(Action.PICK)
     world.step(Action.LEFT)
     key, frame = world.state_key(), np.array(world.render())
-    assert key == ("kitchen", 8, 9, 2, "bread", ())
+    assert key == ("kitchen", 8, 9, 2, "bread", (), (), (), (), ())
     world.reset(seed=0)
     assert np.array_equal(world.render_state(key), frame)
     assert np.array_equal(world.render_state(json.loads(json.dumps(key))), frame)
@@ -211,9 +211,10 @@ def test_unknown_layout_is_an_error_listing_the_known_ones() -> None:
         WorldConfig(layout="attic")
 
 
-@pytest.mark.parametrize("action", [5, -1, 2.0, "left", True])
+@pytest.mark.parametrize("action", [12, -1, 2.0, "left", True])
 def test_action_outside_the_action_space_is_an_error(world: KitchenWorld, action: object) -> None:
-    with pytest.raises(ValueError, match=r"not allowed; allowed: 0 forward, 1 left, 2 right, 3 pick, 4 place"):
+    with pytest.raises(ValueError, match=r"not allowed; allowed: 0 forward, 1 left, 2 right, 3 pick, 4 place, 5 open, "
+                                         r".*, 10 close, 11 switch_off$"):
         world.step(action)  # type: ignore[arg-type]
 
 

@@ -26,6 +26,17 @@ TRAINING_PROGRESS_TOPIC = "training/progress"
 #: when started with ``-p stages_topic:=training/task``
 TRAINING_TASK_TOPIC = "training/task"
 GRIPPER_SERVICE = "gripper"
+#: not in DESIGN.md: Table I's interactions (docs/ros.md, "Interaction services"): open (true) or
+#: close (false) the nearest openable (std_srvs/SetBool)
+OPEN_SERVICE = "open"
+#: not in DESIGN.md: switch the nearest toggleable on (true) or off (false) (std_srvs/SetBool)
+TOGGLE_SERVICE = "toggle"
+#: not in DESIGN.md: fill the held container at a sink that is on (std_srvs/Trigger)
+FILL_SERVICE = "fill"
+#: not in DESIGN.md: pour what the held object holds into the nearest empty container (std_srvs/Trigger)
+POUR_SERVICE = "pour"
+#: not in DESIGN.md: wash the held object at a sink that is on (std_srvs/Trigger)
+WASH_SERVICE = "wash"
 SIM_RESET_SERVICE = "sim/reset"
 
 #: The topics of DESIGN.md's graph table, in its order.

@@ -19,26 +19,32 @@ from icl_instruction_node.core.subtasks import (  # re-exported: plans and subta
     MOTION_ACTIONS,
     RELATIONS,
     SUBTASK_TYPES,
+    Fill,
     Find,
     Goto,
     InstructionError,
+    Open,
     Pick,
     Place,
+    Pour,
     StateView,
     Subtask,
+    SwitchOn,
+    TakeOut,
+    Wash,
     WorldView,
 )
 
 __all__ = ["MAX_JSON_LENGTH", "MAX_SUBTASKS", "MAX_TEXT_LENGTH", "MOTION_ACTIONS", "RELATIONS", "SUBTASK_TYPES",
-           "Find", "Goto", "InstructionError", "Pick", "Place", "Plan", "StateView", "Subtask", "WorldView",
-           "check_json_length"]
+           "Fill", "Find", "Goto", "InstructionError", "Open", "Pick", "Place", "Plan", "Pour", "StateView", "Subtask",
+           "SwitchOn", "TakeOut", "Wash", "WorldView", "check_json_length"]
 
 #: Longest instruction, and so plan text, accepted (characters).
 MAX_TEXT_LENGTH = 1000
 #: Most subtasks a plan may have (the paper's longest has 4): every plan within it renders its
 #: stages in fewer than :data:`MAX_TEXT_LENGTH` characters.
 MAX_SUBTASKS = 16
-#: Longest plan JSON read (characters); the largest plan within the caps above is about 13,000.
+#: Longest plan JSON read (characters); the largest plan within the caps above is about 14,000.
 MAX_JSON_LENGTH = 32_768
 
 
@@ -108,7 +114,8 @@ class Plan:
     @property
     def n_actions(self) -> int:
         """How many actions (ids 0..n-1) the plan uses: 1 + the highest id it needs, i.e. the 3
-        motions, +1 (pick up) if it picks, +1 (place) if it places: 3, 4, 4, 5 for Table II.
+        motions, +1 (pick up) if it picks, +1 (place) if it places: 3, 4, 4, 5 for Table II; a
+        Table I verb takes it to its own id + 1 (open 6, switch on 7, fill 8, pour 9, wash 10).
 
         The head grows only when a stage needs the action: in stage 3 (find, take, go to) a place
         action could only fail the episode, and with it random exploration ends most stage-3
@@ -125,6 +132,21 @@ class Plan:
     def places(self) -> frozenset[tuple[str, str]]:
         """``(object, receptacle)`` placements the plan makes (any other placement fails it)."""
         return frozenset().union(*(s.places for s in self.subtasks))
+
+    @property
+    def pours(self) -> frozenset[tuple[str, str]]:
+        """``(source, target)`` pours the plan makes (pouring into any other target fails it)."""
+        return frozenset().union(*(s.pours for s in self.subtasks))
+
+    @property
+    def opens(self) -> frozenset[str]:
+        """Objects the plan opens (they start closed)."""
+        return frozenset().union(*(s.opens for s in self.subtasks))
+
+    @property
+    def washes(self) -> frozenset[str]:
+        """Objects the plan washes (they start dirty)."""
+        return frozenset().union(*(s.washes for s in self.subtasks))
 
     def stage(self, k: int) -> Plan:
         """The plan of curriculum stage ``k`` (0-based): its first k+1 subtasks, text ``stages[k]``."""

@@ -3,8 +3,10 @@
 * :func:`image_from_fields` checks a ``sensor_msgs/Image``'s fields (encoding ``rgb8``, the size
   the model expects, consistent ``step`` and data length) and returns an H x W x 3 uint8 array,
   or raises :class:`FrameError` naming the bad field.
-* :func:`command_for_action` maps an action id (DESIGN.md: 0 forward, 1 left, 2 right, 3 pick,
-  4 place) to what goes on the wire: a Twist's ``linear.x`` / ``angular.z`` or a gripper request.
+* :func:`command_for_action` maps an agent action id (DESIGN.md: 0 forward, 1 left, 2 right,
+  3 pick, 4 place; Table I: 5 open, 6 switch on, 7 fill, 8 pour, 9 wash) to what goes on the wire:
+  a Twist's ``linear.x`` / ``angular.z`` or a call of one of the sim's interaction services
+  (:data:`~icl_sim_node.core.sim_session.SERVICE_ACTIONS`).
 """
 from __future__ import annotations
 
@@ -14,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from icl_sim_node.core.world import ACTION_NAMES, Action
+from icl_sim_node.core.sim_session import service_call
+from icl_sim_node.core.world import ACTION_NAMES, N_AGENT_ACTIONS, Action, check_action
 
 #: Twist of the forward primitive (m/s for one 1 s primitive of 0.25 m).
 FORWARD_SPEED = 0.25
@@ -68,12 +71,14 @@ def image_fields(image: np.ndarray) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class Command:
-    """What one action sends: a Twist (``grip is None``) or a ``/gripper`` request (``grip``)."""
+    """What one action sends: a Twist (``service is None``) or a call of the sim's interaction
+    service ``service`` (its default name), a SetBool with ``data`` or (``data is None``) a Trigger."""
 
     action: int
     linear_x: float = 0.0
     angular_z: float = 0.0
-    grip: bool | None = None
+    service: str | None = None
+    data: bool | None = None
 
     @property
     def name(self) -> str:
@@ -82,18 +87,19 @@ class Command:
 
     @property
     def is_motion(self) -> bool:
-        """True for forward/left/right (a Twist), False for pick/place (a gripper call)."""
-        return self.grip is None
+        """True for forward/left/right (a Twist), False for the others (a service call)."""
+        return self.service is None
 
 
 def command_for_action(action: int) -> Command:
-    """The command of ``action``; an id outside 0..4 is a ``ValueError`` naming it."""
+    """The command of agent action ``action``; anything but an id 0..N_AGENT_ACTIONS-1 is a
+    ``ValueError`` naming it and the allowed ones."""
+    action = check_action(action, N_AGENT_ACTIONS)
     if action == Action.FORWARD:
         return Command(Action.FORWARD, linear_x=FORWARD_SPEED)
     if action == Action.LEFT:
         return Command(Action.LEFT, angular_z=TURN_RATE)
     if action == Action.RIGHT:
         return Command(Action.RIGHT, angular_z=-TURN_RATE)
-    if action in (Action.PICK, Action.PLACE):
-        return Command(Action(action), grip=Action(action) is Action.PICK)
-    raise ValueError(f"unknown action {action!r}; actions are 0..{len(ACTION_NAMES) - 1} ({', '.join(ACTION_NAMES.values())})")
+    service, data = service_call(action)
+    return Command(Action(action), service=service, data=data)

@@ -1,4 +1,4 @@
-"""The ``icl_policy`` node: camera frame + plan -> MDQN action -> ``/cmd_vel`` Twist or ``/gripper`` call.
+"""The ``icl_policy`` node: camera frame + plan -> MDQN action -> ``/cmd_vel`` Twist or a service call.
 
 ``ros2 run icl_policy_node policy_node --ros-args -p checkpoint:=model.pt -p stage:=-1``
 
@@ -10,9 +10,11 @@ every decision (after its command) and stops at success, failure or ``max_steps`
 A frame that arrives before its document is decided on at once, and the command goes out when
 the document confirms the pair (docs/ros.md, "Latency"). The checkpoint is
 polled by mtime and reloaded when it changes; a missing or corrupt file is logged and waited for.
-Bad frames and documents are logged and skipped. Gripper calls are asynchronous; the executor never blocks,
-and a call unanswered after ``answer_timeout`` is given up. One warning at start says when other
-hosts can reach the domain (docs/security.md).
+Bad frames and documents are logged and skipped. Actions 3..9 are calls of the sim's
+interaction services (``/gripper``, ``/open``, ``/toggle``, ``/fill``, ``/pour``, ``/wash``:
+:func:`~icl_policy_node.core.commands.command_for_action`), one client each. Service calls are
+asynchronous; the executor never blocks, and a call unanswered after ``answer_timeout`` is given
+up. One warning at start says when other hosts can reach the domain (docs/security.md).
 
 With ``mode:=camera`` (a real robot or Gazebo: a camera and no ``/sim/state``) it acts on camera
 frames alone: one action per frame received after the previous action, at least
@@ -39,7 +41,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_common.core.log_text import clip
@@ -53,6 +55,7 @@ from icl_policy_node.core.policy_loader import CheckpointWatcher
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 from icl_policy_node.core.commands import ACTION_NAMES, Command, FrameError, command_for_action, image_from_fields
 from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, Stamp
+from icl_sim_node.ros.sim_node import interaction_services
 
 
 #: Camera queue: deep enough that a burst of other (e.g. malformed) frames cannot push the sim's
@@ -79,11 +82,11 @@ class PolicyNode(Node):
         self._early_after = -1  # the sim step after whose document a frame was last decided early
         self._view_step = 0  # the step of the newest document that came with a frame
         self._sent_at = 0.0  # monotonic time of the last action
-        self._gripper_future: Any = None
+        self._call: tuple[Any, Any] | None = None  # (client, future) of the last service call
         self.skipped_frames = 0
         self.cmd_pub = self.create_publisher(Twist, self.config.cmd_vel_topic, COMMAND_QOS)
         self.status_pub = self.create_publisher(String, self.config.status_topic, LATCHED_QOS)
-        self.gripper = self.create_client(SetBool, self.config.gripper_service)
+        self.service_clients = interaction_clients(self, self.config.gripper_service)
         # the sim's topics are latched: a policy that starts later still gets the current frame
         if self.tracker.verified:
             self.create_subscription(String, self.config.state_topic, self._on_state, LATCHED_QOS)
@@ -247,14 +250,16 @@ class PolicyNode(Node):
             twist.angular.z = command.angular_z
             self.cmd_pub.publish(twist)
             return
-        if not self.gripper.service_is_ready():
-            gripper = self.resolve_service_name(self.config.gripper_service)
-            self.get_logger().warning(f"{gripper} is not available; {command.name} not sent")
+        client = self.service_clients[command.service]
+        if not client.service_is_ready():
+            self.get_logger().warning(f"{self.resolve_service_name(client.srv_name)} is not available; "
+                                      f"{command.name} not sent")
             return
-        self._gripper_future = self.gripper.call_async(SetBool.Request(data=bool(command.grip)))
-        self._gripper_future.add_done_callback(lambda future, name=command.name: self._on_gripper_done(future, name))
+        future = client.call_async(interaction_request(command))
+        future.add_done_callback(lambda done, name=command.name: self._on_service_done(done, name))
+        self._call = client, future
 
-    def _on_gripper_done(self, future: Any, name: str) -> None:
+    def _on_service_done(self, future: Any, name: str) -> None:
         response = future.result()
         if response is not None:
             self.get_logger().info(f"{name}: {'done' if response.success else 'failed'}: {clip(response.message)}")
@@ -263,15 +268,15 @@ class PolicyNode(Node):
         """Stop waiting for an answer the sim will not give (it died or lost the command)."""
         if self.tracker.in_flight == 0 or time.monotonic() - self._sent_at < self.config.answer_timeout:
             return
-        unanswered = self._gripper_future is not None and not self._gripper_future.done()
-        gripper = self.resolve_service_name(self.config.gripper_service)
-        given_up = f"the {gripper} call is given up, " if unanswered else ""
+        client, future = self._call or (None, None)
+        unanswered = future is not None and not future.done()
+        given_up = f"the {self.resolve_service_name(client.srv_name)} call is given up, " if unanswered else ""
         self.get_logger().warning(f"no answer from the sim {self.config.answer_timeout:.1f} s after the last action; "
                                   f"{given_up}acting on the next frame")
         self.tracker.forget_in_flight()
         if unanswered:
-            self.gripper.remove_pending_request(self._gripper_future)
-        self._gripper_future = None
+            client.remove_pending_request(future)
+        self._call = None
         self._act_if_ready()
 
     # --- outputs ----------------------------------------------------------------------------
@@ -304,6 +309,18 @@ class PolicyNode(Node):
         """Leave the robot still: publish a zero Twist and wait (1 s at most) until it is delivered."""
         self.cmd_pub.publish(Twist())
         self.cmd_pub.wait_for_all_acked(Duration(seconds=1.0))
+
+
+def interaction_clients(node: Node, gripper_service: str) -> dict[str, Any]:
+    """One client on ``node`` per sim interaction service, by the service's default name (the
+    gripper's at ``gripper_service``): what :attr:`Command.service` names."""
+    return {service: node.create_client(service_type, name)
+            for service, (name, service_type) in interaction_services(gripper_service).items()}
+
+
+def interaction_request(command: Command) -> SetBool.Request | Trigger.Request:
+    """The request of a service command: a SetBool with its ``data``, else a Trigger."""
+    return Trigger.Request() if command.data is None else SetBool.Request(data=command.data)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -7,7 +7,8 @@ It implements :class:`icl_policy_node.training.trainer.EnvBackend` with ``n_envs
   sim with ``-p stages_topic:=<task_topic>``), waits until the sim's ``/sim/state`` has taken it,
   calls ``/sim/reset`` and returns the features of the frame that answers. The start pose comes
   from the sim's own generator (its ``seed`` parameter), so ``seed`` is not used.
-* ``step(env, action)`` publishes the Twist of a motion or calls ``/gripper``, waits for the
+* ``step(env, action)`` publishes the Twist of a motion or calls the sim's interaction service of
+  the action (``/gripper``, ``/open``, ``/toggle``, ``/fill``, ``/pour``, ``/wash``), waits for the
   ``"action"`` document and the frame that answer it and reports the reward the sim paid
   (``SimState.reward``: the sim pays with the config that came with the plan).
 
@@ -33,7 +34,7 @@ from geometry_msgs.msg import Twist
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import Trigger
 
 from icl_common.core import topics
 from icl_common.core.parameters import check_bounds, parameter
@@ -44,6 +45,7 @@ from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, T
 
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.core.commands import FrameError, command_for_action, image_from_fields
+from icl_policy_node.ros.policy_node import interaction_clients, interaction_request
 from icl_policy_node.training.trainer import StepResult
 
 
@@ -102,7 +104,7 @@ class RosBackend:
         self._sent: Plan | None = None  # the plan last published (with self.reward)
         self._task_pub = node.create_publisher(String, config.task_topic, LATCHED_QOS)
         self._cmd_pub = node.create_publisher(Twist, config.cmd_vel_topic, COMMAND_QOS)
-        self._gripper = node.create_client(SetBool, config.gripper_service)
+        self._services = interaction_clients(node, config.gripper_service)
         self._reset = node.create_client(Trigger, config.reset_service)
         node.create_subscription(String, config.state_topic, self._on_state, LATCHED_QOS)
         self.camera = MatchingSubscription(node, Image, config.image_topic, self._on_image, 1, config.camera_qos)
@@ -244,7 +246,7 @@ class RosBackend:
     def _send(self, action: int) -> bool:
         command = command_for_action(action)
         if not command.is_motion:
-            return self._call(self._gripper, SetBool.Request(data=bool(command.grip)))
+            return self._call(self._services[command.service], interaction_request(command))
         twist = Twist()
         twist.linear.x, twist.angular.z = command.linear_x, command.angular_z
         self._cmd_pub.publish(twist)

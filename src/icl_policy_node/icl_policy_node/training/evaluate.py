@@ -38,6 +38,7 @@ class EvaluationReport:
     success_rate: float
     spl: float
     mean_length: float
+    mean_oracle_length: float  # the oracle's shortest action count from the start states
     per_object: dict[str, dict[str, float]]
 
     def to_dict(self) -> dict[str, Any]:
@@ -77,7 +78,7 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
                                              else (policy.plan.subtasks[0].object,))
     limit = maxtime or config.maxtime
     backend = InProcessBackend.from_config(config, policy.encoder, start_set=poses, n_envs=1)
-    results: dict[str, list[tuple[bool, float, int]]] = {name: [] for name in names}
+    results: dict[str, list[tuple[bool, float, int, int]]] = {name: [] for name in names}
     try:
         for episode in range(episodes):
             name = names[episode % len(names)]
@@ -92,7 +93,7 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
                 if result.terminated:
                     success = result.success
                     break
-            results[name].append((success, spl_term(success, optimal, length), length))
+            results[name].append((success, spl_term(success, optimal, length), length, optimal))
     finally:
         backend.close()
     every = [item for rows in results.values() for item in rows]
@@ -100,7 +101,7 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
                          "spl": _mean(r[1] for r in rows)} for name, rows in results.items()}
     return EvaluationReport(str(checkpoint_path), config.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
                             _mean(r[0] for r in every), _mean(r[1] for r in every), _mean(r[2] for r in every),
-                            per_object)
+                            _mean(r[3] for r in every), per_object)
 
 
 def _mean(values: Any) -> float:

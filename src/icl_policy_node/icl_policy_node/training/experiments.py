@@ -6,7 +6,8 @@
   icl experiments list
 
 Suites: stages (Fig. 5 and forgetting), baseline (Fig. 6, stages 2-4), reward-shaping (Fig. 7),
-objects (Figs. 8-9), sensitivity (Fig. 10), generalization, peer (SB3 DQN), or "all". Each writes
+objects (Figs. 8-9), sensitivity (Fig. 10), generalization, peer (SB3 DQN), table1 (every Table I
+instruction), or "all". Each writes
 results/<suite>/ (run folders, summary.json, PNG figures, table.md); re-running skips finished
 runs and resumes killed ones. docs/experiments.md has the details, docs/results.md the verdicts.
 """

@@ -1,6 +1,6 @@
 """The peer of the ``peer`` suite: Stable-Baselines3 DQN (``MultiInputPolicy``) as a user would run it.
 
-It trains on ``gymnasium.make("icl_sim_node:ICLKitchen-v0", fixed_action_space=True)`` the final
+It trains on ``gymnasium.make("icl_sim_node:ICLKitchen-v0")`` (the final stage's own action space) the final
 stage of the same instruction, objects, layout and step limit as our run, without curriculum,
 for as many env steps as our run took (``task["peer"]["env_steps"]``), stopping at
 ``max_seconds`` of wall time if that comes first. The model as it was when its wall time reached
@@ -29,13 +29,14 @@ PEER_BUFFER = 50_000
 
 
 def make_env(config: TrainConfig, start_set: str, maxtime: int) -> Any:
-    """The gymnasium env of the run's final stage, fixed ``Discrete(5)`` actions, in a Monitor."""
+    """The gymnasium env of the run's final stage, in a Monitor: one stage, so its own
+    ``Discrete(plan.n_actions)`` actions (5 for the paper's example), as our trainer has."""
     from stable_baselines3.common.monitor import Monitor
 
     objects = resolve_objects(config.objects) if config.objects else None
     env = gymnasium.make("icl_sim_node:ICLKitchen-v0", layout=config.layout, instruction=config.instruction,
                          targets=objects, image_size=config.image_size, max_steps=maxtime, reward=config.reward,
-                         max_tokens=config.max_tokens, start_set=start_set, fixed_action_space=True,
+                         max_tokens=config.max_tokens, start_set=start_set,
                          max_episode_steps=maxtime)
     return Monitor(env)
 

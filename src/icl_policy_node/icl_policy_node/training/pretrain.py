@@ -1,11 +1,13 @@
 """``icl pretrain-encoder``: pretrain the ``sim`` CNN on frames of the kitchen, then freeze it.
 
 Frames come from random discrete states of a layout (random pose; hand empty or holding a random
-pickable object; sometimes an object already placed). Each frame is labelled from the world's
-segmentation ground truth: for every catalogue object, the share of each cell of a 4 x 4 image
-grid it covers ("where"), and whether it is visible by the world's rule ("which"); plus how many
-cells are free straight ahead (0..4), the one label not read from the mask, which tells walls apart
-from open floor. The CNN's 128-d bottleneck is then what the DQN sees.
+pickable object; sometimes an object already placed; sometimes doors shut, things switched on,
+containers filled or objects dirty). Each frame is labelled from the world's segmentation ground
+truth: for every catalogue object, the share of each cell of a 4 x 4 image grid it covers
+("where"), and whether it is visible by the world's rule ("which"); for every object state the
+world draws (:data:`STATE_LABELS`), whether it shows (the object in view or in hand, with that
+state); plus how many cells are free straight ahead (0..4), the one label not read from the mask,
+which tells walls apart from open floor. The CNN's 128-d bottleneck is then what the DQN sees.
 """
 from __future__ import annotations
 
@@ -23,15 +25,22 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE, RECEPTACLES
-from icl_sim_node.core.objects import SEG_IDS
-from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, WorldState
+from icl_instruction_node.core.catalogue import (ALL_OBJECTS, OPENABLE, PICKABLE, POUR_TARGETS, RECEPTACLES,
+                                                  SUBSTANCES, TOGGLEABLE, WASHABLE)
+from icl_sim_node.core.objects import SEG_IDS, state_tags
+from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, WorldState, looks
 
 from icl_policy_node.core.encoders import SimCNN, images_to_tensor
 
 LOG = logging.getLogger("icl.pretrain")
 GRID = 4
 MAX_AHEAD = 4
+#: Every (object, look tag) the world can draw (:func:`~icl_sim_node.core.objects.state_tags`); one label each.
+STATE_LABELS: tuple[tuple[str, str], ...] = tuple((name, tag) for name in ALL_OBJECTS for tag in state_tags(name))
+#: Chance that a random pretraining state changes each object state from the layout's look.
+STATE_CHANCE = 0.3
+#: How many labels are flags (visible per object, then the state labels).
+N_FLAGS = len(ALL_OBJECTS) + len(STATE_LABELS)
 
 
 @dataclass(frozen=True)
@@ -56,7 +65,13 @@ def random_state(world: KitchenWorld, rng: np.random.Generator) -> WorldState:
     others = [name for name in pickable if name != held]
     if rng.random() < 0.2 and others:
         placed = ((str(rng.choice(others)), str(rng.choice(receptacles))),)
-    return WorldState(pose, held, placed)
+
+    def some(names: tuple[str, ...]) -> tuple[str, ...]:
+        return tuple(sorted(name for name in names if name in world.objects and rng.random() < STATE_CHANCE))
+
+    contents = tuple((name, str(rng.choice(SUBSTANCES))) for name in some(POUR_TARGETS))
+    return WorldState(pose, held, placed, closed=some(OPENABLE), switched_on=some(TOGGLEABLE),
+                      contents=contents, dirty=some(WASHABLE))
 
 
 def frame_labels(world: KitchenWorld) -> np.ndarray:
@@ -71,7 +86,10 @@ def frame_labels(world: KitchenWorld) -> np.ndarray:
     coverage = counts[1:] / (height * width / GRID**2)
     visible = world.visible_objects()
     flags = np.array([name in visible for name in ALL_OBJECTS], dtype=float)
-    return np.concatenate([coverage.ravel(), flags, [_free_ahead(world) / MAX_AHEAD]]).astype(np.float32)
+    tags, held = looks(world.state), world.state.held
+    shown = np.array([tag in tags.get(name, ()) and (name in visible or name == held) for name, tag in STATE_LABELS],
+                     dtype=float)
+    return np.concatenate([coverage.ravel(), flags, shown, [_free_ahead(world) / MAX_AHEAD]]).astype(np.float32)
 
 
 def _free_ahead(world: KitchenWorld) -> int:
@@ -103,10 +121,9 @@ def collect_frames(layout: str, image_size: int, frames: int, seed: int) -> tupl
 
 def _loss(outputs: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     n_coverage = len(SEG_IDS) * GRID * GRID
-    n_flags = len(ALL_OBJECTS)
     coverage = F.binary_cross_entropy_with_logits(outputs[:, :n_coverage], labels[:, :n_coverage])
-    flags = F.binary_cross_entropy_with_logits(outputs[:, n_coverage:n_coverage + n_flags],
-                                               labels[:, n_coverage:n_coverage + n_flags])
+    flags = F.binary_cross_entropy_with_logits(outputs[:, n_coverage:n_coverage + N_FLAGS],
+                                               labels[:, n_coverage:n_coverage + N_FLAGS])
     ahead = F.mse_loss(torch.sigmoid(outputs[:, -1]), labels[:, -1])
     return coverage + flags + ahead
 

@@ -51,7 +51,8 @@ def read_run(folder: Path, key: str, outcome: Outcome | None) -> dict[str, Any]:
 
 
 def _compact(report: dict[str, Any]) -> dict[str, Any]:
-    keys = ("episodes", "successes", "success_rate", "success_ci95", "spl", "mean_length", "stage", "stage_text",
+    keys = ("episodes", "successes", "success_rate", "success_ci95", "spl", "mean_length", "mean_oracle_length",
+            "stage", "stage_text",
             "layout", "poses", "eval_maxtime", "per_object")
     return {k: report[k] for k in keys if k in report}
 
@@ -295,10 +296,29 @@ def _peer_suite(folder: Path, s: dict, runs: dict, window: int) -> tuple[dict, l
     return results, rows, [_bars(folder / "peer.png", rows, "Our ICL trainer against SB3 DQN (final stage)")]
 
 
+def _table1_suite(folder: Path, s: dict, runs: dict, window: int) -> tuple[dict, list[Row], list[str]]:
+    from icl_policy_node.training.suites import table1_run
+
+    seeds, results, rows = s["seeds"], {}, []
+    for number, text in enumerate(s["groups"]["instructions"], start=1):
+        name = table1_run(number)
+        result = pooled(runs, name, "final", seeds)
+        totals = [runs[run_key(name, seed)].get("totals") for seed in seeds]
+        oracle = [e["mean_oracle_length"] for seed in seeds
+                  for e in [runs.get(run_key(name, seed), {}).get("evals", {}).get("final", {})]
+                  if "mean_oracle_length" in e]
+        results[str(number)] = {"instruction": text, "result": result,
+                                "stages": parse_instruction(text).stages,
+                                "oracle_length": float(np.mean(oracle)) if oracle else None,
+                                "seconds": [t["seconds"] for t in totals if t]}
+        rows.append((f"{number}. {text}", result))
+    return results, rows, [_bars(folder / "table1.png", rows, "Table I: held-out success per instruction")]
+
+
 BUILDERS: dict[str, Callable[..., tuple[dict, list[Row], list[str]]]] = {
     "stages": _stages_suite, "baseline": _baseline_suite, "reward-shaping": _reward_suite,
     "objects": _objects_suite, "sensitivity": _sensitivity_suite, "generalization": _generalization_suite,
-    "peer": _peer_suite}
+    "peer": _peer_suite, "table1": _table1_suite}
 
 
 def format_result(result: dict[str, Any] | None) -> str:

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from icl_common.core.atomic_files import write_text_atomically
-from icl_instruction_node.core.catalogue import PAPER_OBJECTS, PICKABLE
-from icl_instruction_node.core.parser import PAPER_INSTRUCTION, PAPER_PLAN
+from icl_instruction_node.core.catalogue import PAPER_OBJECTS, PAPER_PICKABLE
+from icl_instruction_node.core.parser import PAPER_INSTRUCTION, PAPER_PLAN, TABLE_I
 from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, get_layout
 
 from icl_policy_node.core.train_config import TrainConfig, preset
@@ -118,7 +118,7 @@ def _reward_shaping(base: TrainConfig) -> SuitePlan:
 
 
 def _objects(base: TrainConfig) -> SuitePlan:
-    many = tuple(name for name in PICKABLE if name in get_layout(base.layout).objects)
+    many = tuple(name for name in PAPER_PICKABLE if name in get_layout(base.layout).objects)
     specs = [RunSpec(f"{len(objects)}-objects", {"objects": objects}, (EvalSpec("final"),))
              for objects in (PAPER_OBJECTS, many)]
     return SuitePlan(specs, {"few": specs[0].name, "many": specs[1].name, "many_objects": list(many)})
@@ -162,6 +162,19 @@ def _peer(base: TrainConfig) -> SuitePlan:
     return SuitePlan([ours, peer])
 
 
+def table1_run(number: int) -> str:
+    """The run name of Table I's instruction ``number`` (1-based)."""
+    return f"table1-{number}"
+
+
+def _table1(base: TrainConfig) -> SuitePlan:
+    """One run per Table I instruction, on its own object only (the instructions name different
+    kinds of objects, so they are not retargeted to the paper's three)."""
+    specs = [RunSpec(table1_run(n), {"instruction": text, "objects": ()}, (EvalSpec("final"),))
+             for n, text in enumerate(TABLE_I, start=1)]
+    return SuitePlan(specs, {"instructions": list(TABLE_I)})
+
+
 SUITES: dict[str, Suite] = {s.name: s for s in (
     Suite("stages", "The four ICL stages of the paper's example, and forgetting", "Fig. 5",
           {"instruction": PAPER_INSTRUCTION}, _stages),
@@ -179,6 +192,8 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
                    "the generalist's evaluation (issue 10)")),
     Suite("peer", "Stable-Baselines3 DQN without curriculum against our ICL trainer", "none (a peer baseline)",
           {"instruction": PAPER_INSTRUCTION}, _peer),
+    Suite("table1", "Every instruction of the paper's Table I, one ICL run each", "Table I", {"layout": "kitchen"},
+          _table1),
 )}
 
 

@@ -16,7 +16,7 @@ from typing import Any, Callable
 import torch
 
 from icl_instruction_node.core.parser import parse_instruction
-from icl_instruction_node.core.plan import Plan
+from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
 
 from icl_policy_node.core.checkpoint import load_checkpoint
@@ -100,8 +100,13 @@ def check_config(config: TrainConfig) -> Plan:
     except ValueError as error:
         raise ConfigError(str(error)) from None
     plan = parse_instruction(config.instruction)
-    named = {name for target in training_objects(plan, config) for subtask in plan.retarget(target).subtasks
-             for name in subtask.names}
+    try:
+        retargeted = [plan.retarget(target) for target in training_objects(plan, config)]
+    except InstructionError as error:
+        raise ConfigError(f"the training objects {', '.join(config.objects)} cannot stand in for "
+                          f"{plan.subtasks[0].object!r} in {plan.model_text!r}: {error}; train on the "
+                          "instruction's own object with objects=() (icl train --objects '')") from None
+    named = {name for variant in retargeted for subtask in variant.subtasks for name in subtask.names}
     present = get_layout(config.layout).objects
     missing = sorted(named.difference(present))
     if missing:

@@ -2,8 +2,9 @@
 
 Observation: ``{"image": uint8 H x W x 3, "instruction": int64 (max_tokens,)}`` (the stage's
 text as vocabulary ids); actions: ``Discrete(stage plan's n_actions)`` with the fixed ids of
-:class:`icl_sim_node.core.world.Action`, or, with ``fixed_action_space=True``, ``Discrete(5)`` for
-every stage with the stage's actions in :meth:`ICLKitchenEnv.action_masks`. A thin wrapper of
+:class:`icl_sim_node.core.world.Action`, or, with ``fixed_action_space=True``,
+``Discrete(N_AGENT_ACTIONS)`` (every agent action, 0 forward .. 9 wash) for every stage with the
+stage's actions in :meth:`ICLKitchenEnv.action_masks`. A thin wrapper of
 :class:`TaskEpisode`, so it draws the episodes the trainer and the sim node draw. Registered (with
 its time limit) on import of the ``icl_sim_node`` package.
 """
@@ -24,7 +25,7 @@ from icl_sim_node import ENV_ID, MAX_EPISODE_STEPS
 from icl_sim_node.core.episode import StartSampler, TaskEpisode, check_start_set
 from icl_sim_node.core.oracle import Oracle
 from icl_sim_node.core.rewards import RewardConfig
-from icl_sim_node.core.world import Action, KitchenWorld, Pose, WorldConfig, check_action
+from icl_sim_node.core.world import N_AGENT_ACTIONS, KitchenWorld, Pose, WorldConfig, check_action
 
 __all__ = ["ENV_ID", "ICLKitchenEnv"]
 
@@ -39,9 +40,11 @@ class ICLKitchenEnv(gymnasium.Env):
     (:class:`Pose` or ``(x, y, heading)``) and ``"target"``. ``step`` takes every action the
     action space contains (an int, a numpy integer or a 0-d integer array, as SB3 predicts).
 
-    ``fixed_action_space=True`` keeps ``Discrete(5)`` at every stage, so one model (e.g. SB3's, whose
-    ``set_env`` refuses a changed space) can move from stage to stage; :meth:`action_masks` says
-    which actions the stage offers (sb3-contrib's MaskablePPO reads it). What it changes: the
+    ``fixed_action_space=True`` keeps ``Discrete(N_AGENT_ACTIONS)`` (the ten agent actions) at every
+    stage, so one model (e.g. SB3's, whose ``set_env`` refuses a changed space) can move from stage
+    to stage and from plan to plan; :meth:`action_masks` says which actions the stage offers (ids
+    below the stage plan's ``n_actions``, the space of the other mode; sb3-contrib's MaskablePPO
+    reads it). What it changes: the
     stage's other actions are carried out too, as in the full world (a pick the plan does not make
     fails the episode), so an agent that ignores the mask faces a harder task than the paper's
     stage. ``render_mode`` is None (gymnasium's default) or ``"rgb_array"``; the observation holds
@@ -88,7 +91,7 @@ class ICLKitchenEnv(gymnasium.Env):
             "image": spaces.Box(0, 255, (size, size, 3), np.uint8),
             "instruction": spaces.Box(0, len(self.vocabulary) - 1, (max_tokens,), np.int64),
         })
-        self.action_space = spaces.Discrete(len(Action) if fixed_action_space else self.n_actions)
+        self.action_space = spaces.Discrete(N_AGENT_ACTIONS if fixed_action_space else self.n_actions)
         self._use_plan(self.stage_plan)
 
     def _use_plan(self, plan: Plan) -> None:

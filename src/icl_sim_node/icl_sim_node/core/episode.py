@@ -4,9 +4,10 @@ It is the only place that resets, steps, verifies and counts. The gymnasium env
 (:mod:`icl_sim_node.core.env`), the trainer's in-process backend and the sim node's
 :class:`~icl_sim_node.core.sim_session.SimSession` all wrap it, so they draw the same episodes.
 
-The start rule (one for all of them): an episode of a plan starts on a pose of the chosen
-:data:`START_SETS` part of the layout's seeded train / held-out split from which the plan can be
-completed and whose first subtask is not already done. The split depends only on the layout's
+The start rule (one for all of them): an episode of a plan starts in the plan's
+:func:`~icl_sim_node.core.tasks.start_state` on a pose of the chosen :data:`START_SETS` part of
+the layout's seeded train / held-out split from which the plan can be completed and whose first
+subtask is not already done. The split depends only on the layout's
 free poses and :data:`SPLIT_SEED` (never on a run's seed), so held-out poses stay held out; every
 layout is split on its own, so it works for any number of layouts.
 
@@ -23,7 +24,7 @@ from icl_instruction_node.core.plan import Plan
 
 from icl_sim_node.core.oracle import Oracle
 from icl_sim_node.core.rewards import RewardConfig
-from icl_sim_node.core.tasks import TaskEvent, TaskVerifier
+from icl_sim_node.core.tasks import TaskEvent, TaskVerifier, start_state
 from icl_sim_node.core.world import KitchenWorld, Pose, StepOutcome, WorldState, check_action
 
 #: The split of start poses never depends on a run's seed, so held-out poses stay held out.
@@ -72,9 +73,10 @@ class StartSampler:
         if key not in self._starts:
             oracle = self.oracle(plan)
             first = plan.subtasks[0]
+            states = [start_state(plan, pose) for pose in self._split[start_set]]
             self._starts[key] = [
-                pose for pose in self._split[start_set]
-                if oracle.distance(WorldState(pose)) is not None and not first.verify(self.world, WorldState(pose))
+                state.pose for state in states
+                if oracle.distance(state) is not None and not first.verify(self.world, state)
             ]
             if not self._starts[key]:
                 raise ValueError(f"plan {plan.text!r} cannot start from any {start_set!r} pose of layout "
@@ -140,11 +142,12 @@ class TaskEpisode:
     # --- changes -------------------------------------------------------------------------
     def reset(self, plan: Plan | None, rng: np.random.Generator | None = None, start_set: str = "train",
               start: Pose | tuple[int, int, int] | None = None) -> WorldState:
-        """Start an episode of ``plan`` (None: no task) at ``start`` or at a pose drawn with ``rng``
-        by the start rule from ``start_set``."""
+        """Start an episode of ``plan`` (None: no task) in its start state at ``start`` or at a
+        pose drawn with ``rng`` by the start rule from ``start_set``."""
         if start is None:
             start = self.sampler.draw(plan, start_set, rng if rng is not None else np.random.default_rng())
-        self.state = self.world.reset(start_pose=start)
+        self.state = start_state(plan, self.world.reset(start_pose=start).pose)
+        self.world.set_state(self.state)
         self.steps = 0
         self.start_task(plan)
         return self.state

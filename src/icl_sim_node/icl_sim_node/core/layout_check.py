@@ -21,9 +21,10 @@ from __future__ import annotations
 
 from typing import Callable, Iterator
 
-from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES
+from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES, can_hold
 
 from icl_sim_node.core.layouts import HEADING_STEPS, Cell
+from icl_sim_node.core.tasks import start_state
 from icl_sim_node.core.world import Action, KitchenWorld, Pose, WorldState
 
 
@@ -66,13 +67,13 @@ def solving_poses(world: KitchenWorld) -> dict[tuple[str, ...], Pose]:
             poses[key] = pose
 
     for name in world.objects:
-        find(("reach", name), _targets(world, name), lambda p, n=name: world.in_reach(n, WorldState(p)),
+        find(("reach", name), _targets(world, name), lambda p, n=name: world.in_reach(n, start_state(None, p)),
              f"the {name} is within reach from no pose")
     for item in (name for name in PICKABLE if name in world.objects):
         find(("pick", item), _targets(world, item),
-             lambda p, i=item: world.transition(WorldState(p), Action.PICK)[1].object == i,
+             lambda p, i=item: world.transition(start_state(None, p), Action.PICK)[1].object == i,
              f"no pose picks up the {item}")
-        for receptacle in (name for name in RECEPTACLES if name in world.objects):
+        for receptacle in (name for name in RECEPTACLES if name in world.objects and can_hold(name, item)):
             find(("place", item, receptacle), _targets(world, receptacle, placing=True),
                  lambda p, i=item, r=receptacle: world.transition(WorldState(p, i), Action.PLACE)[1].receptacle == r,
                  f"no pose places the {item} on the {receptacle}")

@@ -1,10 +1,13 @@
 """Kitchen layouts: a floor plan drawn in text on the 0.25 m grid, plus where each item stands.
 
 Legend of the plan (top row = north): ``#`` wall, ``.`` floor, ``F`` fridge, ``T`` table,
-``C`` countertop, ``S`` sink, ``O`` stove, ``H`` shelf. Items (pickable objects and the plate)
-are given as ``(column, row)`` of the picture and must stand on a furniture cell that has a top
-(table, countertop, sink, stove or shelf). Grid cells are ``(x, y)`` with ``x`` = column and
-``y`` counted from the bottom row, so heading 1 (+y) is "up" in the picture.
+``C`` countertop, ``S`` sink, ``O`` stove, ``H`` shelf, ``K`` cabinet. Items (pickable objects
+and the item receptacles: plate, cutting board, fruit bowl, coffee machine) are given as
+``(column, row)`` of the picture and must stand on a furniture cell that has a top (table,
+countertop, sink, stove or shelf); a pickable object may instead start inside or on a receptacle
+(``item_containers``: the apple in the fruit bowl, the milk carton in the fridge). Grid cells are
+``(x, y)`` with ``x`` = column and ``y`` counted from the bottom row, so heading 1 (+y) is "up"
+in the picture.
 """
 from __future__ import annotations
 
@@ -16,15 +19,17 @@ from functools import cached_property
 from types import MappingProxyType
 from typing import Mapping, Sequence
 
-from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES
+from icl_instruction_node.core.catalogue import HOLDS_ONLY, PICKABLE, RECEPTACLES, can_hold
 
-from icl_sim_node.core.objects import FURNITURE, ITEM_SURFACES
+from icl_sim_node.core.objects import FURNITURE, ITEM_RECEPTACLES, ITEM_SURFACES, ITEMS
 
 Cell = tuple[int, int]
 #: A block of cells ``(x0, y0, x1, y1)``, both ends included.
 Rect = tuple[int, int, int, int]
 
-LEGEND: dict[str, str] = {"F": "fridge", "T": "table", "C": "countertop", "S": "sink", "O": "stove", "H": "shelf"}
+LEGEND: dict[str, str] = {
+    "F": "fridge", "T": "table", "C": "countertop", "S": "sink", "O": "stove", "H": "shelf", "K": "cabinet",
+}
 WALL, FLOOR = "#", "."
 #: Unit step per heading 0..3: east (+x), north (+y), west (-x), south (-y).
 HEADING_STEPS: tuple[Cell, ...] = ((1, 0), (0, 1), (-1, 0), (0, -1))
@@ -54,14 +59,17 @@ def rectangles(cells: set[Cell]) -> tuple[Rect, ...]:
 
 @dataclass(frozen=True)
 class Layout:
-    """One kitchen: its floor plan and the cell of every item, as drawn in the plan."""
+    """One kitchen: its floor plan, the cell of every item that stands on its own, as drawn in the
+    plan, and the receptacle each other item starts inside or on (``item_containers``)."""
 
     name: str
     plan: tuple[str, ...]
     items: Mapping[str, Cell] = field(default_factory=dict)
+    item_containers: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "items", MappingProxyType(dict(self.items)))
+        object.__setattr__(self, "item_containers", MappingProxyType(dict(self.item_containers)))
         widths = {len(row) for row in self.plan}
         if len(widths) != 1:
             raise ValueError(f"layout {self.name!r}: rows of unequal width {sorted(widths)}")
@@ -71,8 +79,8 @@ class Layout:
             if bad:
                 raise ValueError(f"layout {self.name!r}: unknown plan symbol(s) {sorted(bad)}; allowed: {sorted(allowed)}")
         for item, (column, row) in self.items.items():
-            if item not in PICKABLE + ("plate",):
-                raise ValueError(f"layout {self.name!r}: unknown item {item!r}; supported: {', '.join(PICKABLE + ('plate',))}")
+            if item not in ITEMS:
+                raise ValueError(f"layout {self.name!r}: unknown item {item!r}; supported: {', '.join(ITEMS)}")
             under = LEGEND.get(self.plan[row][column], self.plan[row][column])
             if under not in ITEM_SURFACES:
                 raise ValueError(
@@ -83,6 +91,24 @@ class Layout:
             raise ValueError(f"layout {self.name!r}: two items share a cell")
         if "fridge" in self.furniture and len(self.furniture["fridge"]) != 1:
             raise ValueError(f"layout {self.name!r}: the fridge must be one rectangle")
+        for item, container in self.item_containers.items():
+            self._check_container(item, container)
+
+    def _check_container(self, item: str, container: str) -> None:
+        """A ValueError unless pickable ``item`` (with no cell of its own) can start in ``container``,
+        a receptacle of this layout that holds such things."""
+        where = f"layout {self.name!r}: item {item!r}"
+        if item not in PICKABLE:
+            raise ValueError(f"{where} cannot start inside another object: it is not pickable; "
+                             f"pickable: {', '.join(PICKABLE)}")
+        if item in self.items:
+            raise ValueError(f"{where} both stands at {self.items[item]} and starts in the {container}")
+        if container not in RECEPTACLES:
+            raise ValueError(f"{where} cannot start in {container!r}: not a receptacle; receptacles: {', '.join(RECEPTACLES)}")
+        if container not in self.furniture and container not in self.items:
+            raise ValueError(f"{where} starts in the {container}, which the layout does not have")
+        if not can_hold(container, item):
+            raise ValueError(f"{where} cannot start in the {container}; it holds {', '.join(HOLDS_ONLY[container])}")
 
     @property
     def width(self) -> int:
@@ -127,25 +153,33 @@ class Layout:
         return rectangles({(x, y) for x in range(self.width) for y in range(self.height) if self.symbol((x, y)) == WALL})
 
     @cached_property
-    def item_cells(self) -> dict[str, Cell]:
-        """Grid cell of each item."""
+    def _own_cells(self) -> dict[str, Cell]:
+        """Grid cell of each item that stands on its own."""
         return {item: self.to_cell(*position) for item, position in self.items.items()}
+
+    @cached_property
+    def item_cells(self) -> dict[str, Cell]:
+        """Grid cell of each item: its own, or for one that starts in a receptacle the receptacle's
+        (an item receptacle's cell, a furniture piece's place cell)."""
+        contained = {item: self._own_cells.get(container) or self.place_cell(container)
+                     for item, container in self.item_containers.items()}
+        return {**self._own_cells, **contained}
 
     @cached_property
     def objects(self) -> tuple[str, ...]:
         """Catalogue objects present in this layout, in catalogue order."""
-        present = set(self.furniture) | set(self.items)
+        present = set(self.furniture) | set(self.items) | set(self.item_containers)
         return tuple(name for name in PICKABLE + RECEPTACLES if name in present)
 
     def furniture_at(self, cell: Cell) -> str | None:
         """The furniture piece covering ``cell``, or None."""
         return LEGEND.get(self.symbol(cell))
 
-    @cached_property
-    def fridge_facing(self) -> int:
-        """Heading the fridge's open front looks along: the side with most free floor next to it,
-        ties broken towards the middle of the room."""
-        (x0, y0, x1, y1), = self.furniture["fridge"]
+    def facing(self, rect: Rect) -> int:
+        """Heading the front of the block ``rect`` looks along (an openable's open side, the coffee
+        machine's spout): the side with most free floor next to it, ties broken towards the middle
+        of the room."""
+        x0, y0, x1, y1 = rect
         centre = ((x0 + x1) / 2, (y0 + y1) / 2)
         middle = ((self.width - 1) / 2, (self.height - 1) / 2)
         sides = {
@@ -162,27 +196,39 @@ class Layout:
 
         return max(sides, key=score)
 
+    def item_facing(self, item: str) -> int:
+        """Heading the front of an item that stands on its own looks along (:meth:`facing` of its cell)."""
+        x, y = self._own_cells[item]
+        return self.facing((x, y, x, y))
+
     def place_cell(self, receptacle: str) -> Cell:
-        """The cell where objects placed on ``receptacle`` go: the plate's own cell, otherwise the
-        first cell of its footprint (by y, then x) that holds no item."""
-        if receptacle == "plate":
-            return self.item_cells["plate"]
+        """The cell where objects placed on ``receptacle`` go: an item receptacle's own cell,
+        otherwise the first cell of its footprint (by y, then x) that no item stands on."""
+        if receptacle in ITEM_RECEPTACLES:
+            return self._own_cells[receptacle]
         cells = [(x, y) for x0, y0, x1, y1 in self.furniture[receptacle] for y in range(y0, y1 + 1) for x in range(x0, x1 + 1)]
-        taken = set(self.item_cells.values())
+        taken = set(self._own_cells.values())
         free = sorted((c for c in cells if c not in taken), key=lambda c: (c[1], c[0]))
         return free[0] if free else sorted(cells, key=lambda c: (c[1], c[0]))[0]
 
 
-def _kitchen(name: str, plan: str, items: dict[str, Cell]) -> Layout:
-    return Layout(name, tuple(plan.split()), items)
+#: Where the items of the full kitchens start that have no cell of their own.
+FULL_KITCHEN_CONTAINERS: dict[str, str] = {"apple": "fruit bowl", "milk carton": "fridge"}
 
 
-#: The paper's kitchen: bowl on the countertop, bread on the table, vase on the shelf, a fridge.
+def _kitchen(name: str, plan: str, items: dict[str, Cell], item_containers: dict[str, str] | None = None) -> Layout:
+    return Layout(name, tuple(plan.split()), items, item_containers or {})
+
+
+#: The paper's kitchen: bowl on the countertop, bread on the table, vase on the shelf, a fridge;
+#: and Table I's objects: a cabinet in the counter run, the pot on the stove, the coffee machine
+#: and the cutting board on the countertop, the fruit bowl (with the apple) on the table, the
+#: cereal box on the shelf and the milk carton in the fridge.
 KITCHEN = _kitchen(
     "kitchen",
     """
     ##################
-    #CCCSSCCOOCCCCCFF#
+    #CCCSSKKOOOCCCCFF#
     #..............FF#
     #................#
     #H...............#
@@ -201,14 +247,16 @@ KITCHEN = _kitchen(
     ##################
     """,
     {"bowl": (2, 1), "ladle": (11, 1), "kettle": (8, 1), "vase": (1, 6), "bread": (8, 7), "potato": (9, 7),
-     "cup": (10, 7), "apple": (8, 6), "mug": (10, 6), "plate": (11, 6)},
+     "cup": (10, 7), "fruit bowl": (8, 6), "mug": (10, 6), "plate": (11, 6), "pot": (9, 1), "cutting board": (3, 1),
+     "coffee machine": (13, 1), "cereal box": (1, 4)},
+    FULL_KITCHEN_CONTAINERS,
 )
-#: Fridge and counters along the north wall, a square table mid-room, a shelf and a south counter.
+#: Fridge, cabinet and counters along the north wall, a square table mid-room, a shelf and a south counter.
 GALLEY = _kitchen(
     "galley",
     """
     ##################
-    #FFCCCCCSSCCOOCCC#
+    #FFCKKCCSSCCOOOCC#
     #FF..............#
     #................#
     #................#
@@ -226,15 +274,17 @@ GALLEY = _kitchen(
     #CCCCCCCC........#
     ##################
     """,
-    {"kettle": (12, 1), "ladle": (9, 1), "bread": (7, 5), "apple": (8, 5), "cup": (9, 6), "potato": (7, 7),
-     "plate": (9, 7), "vase": (2, 12), "mug": (4, 12), "bowl": (3, 16)},
+    {"kettle": (12, 1), "ladle": (9, 1), "bread": (7, 5), "fruit bowl": (8, 5), "cup": (9, 6), "potato": (7, 7),
+     "plate": (9, 7), "vase": (2, 12), "mug": (4, 12), "bowl": (3, 16), "pot": (13, 1), "coffee machine": (11, 1),
+     "cutting board": (6, 16), "cereal box": (3, 12)},
+    FULL_KITCHEN_CONTAINERS,
 )
 #: A kitchen island in the middle, the fridge on the west wall, the table in the south-east.
 ISLAND = _kitchen(
     "island",
     """
     ##################
-    #HHH....CCOOCSSCC#
+    #HHH....CCOOOSSKK#
     #................#
     #................#
     #................#
@@ -253,9 +303,11 @@ ISLAND = _kitchen(
     ##################
     """,
     {"vase": (2, 1), "kettle": (11, 1), "bowl": (8, 6), "ladle": (10, 7), "mug": (9, 6), "bread": (12, 10),
-     "apple": (13, 10), "potato": (14, 11), "cup": (12, 11), "plate": (14, 10)},
+     "fruit bowl": (13, 10), "potato": (14, 11), "cup": (12, 11), "plate": (14, 10), "pot": (10, 1),
+     "coffee machine": (9, 1), "cutting board": (7, 7), "cereal box": (3, 1)},
+    FULL_KITCHEN_CONTAINERS,
 )
-#: A small room for quick training tests: bread, bowl, vase, apple, every receptacle.
+#: A small room for quick training tests: bread, bowl, vase, apple and the paper's receptacles.
 TINY = _kitchen(
     "tiny",
     """

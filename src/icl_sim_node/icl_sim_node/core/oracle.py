@@ -1,7 +1,7 @@
 """Oracle planner: shortest action sequences for a plan, by breadth-first search.
 
 A search node is ``(world state, task progress)``; world states are (cell, heading, held,
-placed), so the search covers cell, heading and progress. Edges are the plan's stage actions
+placed, object states), so the search covers cell, heading, object states and progress. Edges are the plan's stage actions
 (:attr:`~icl_instruction_node.core.plan.Plan.n_actions`) under the world's own transition and the verifier's
 own :func:`icl_sim_node.core.tasks.advance`, so the oracle sees exactly what an agent would; steps that
 fail the episode are not edges. The graph reachable from the roots is built once, then one
@@ -15,21 +15,21 @@ from typing import Iterable
 
 from icl_instruction_node.core.plan import Plan
 
-from icl_sim_node.core.tasks import advance, check_plan
+from icl_sim_node.core.tasks import advance, check_plan, start_state
 from icl_sim_node.core.world import KitchenWorld, WorldState
 
 Node = tuple[WorldState, int]
 
 
 class Oracle:
-    """Shortest paths to the completion of ``plan`` from ``roots`` (default: every free pose,
-    hand empty, nothing placed, no subtask done)."""
+    """Shortest paths to the completion of ``plan`` from ``roots`` (default: the plan's
+    :func:`~icl_sim_node.core.tasks.start_state` at every free pose, no subtask done)."""
 
     def __init__(self, world: KitchenWorld, plan: Plan, roots: Iterable[Node] | None = None) -> None:
         check_plan(world, plan)
         self.world, self.plan = world, plan
         self.n_actions = plan.n_actions
-        starts = list(roots) if roots is not None else [(WorldState(pose), 0) for pose in world.free_poses()]
+        starts = list(roots) if roots is not None else [(start_state(plan, pose), 0) for pose in world.free_poses()]
         self._edges: dict[Node, list[tuple[int, Node]]] = {}
         self._distance: dict[Node, int] = {}
         self._explore(starts)

@@ -65,10 +65,12 @@ def draw_map(ax: Axes, world: KitchenWorld, poses: Sequence[Pose]) -> None:
     for name, rects in layout.furniture.items():
         x0, y0, x1, y1 = rects[0]
         ax.text((x0 + x1 + 1) / 2, (y0 + y1 + 1) / 2, name, ha="center", va="center", fontsize=6,
-                color="white" if name in ("shelf", "stove", "table") else "black")
+                color="white" if name in ("shelf", "stove", "table", "cabinet") else "black")
     for item, (x, y) in layout.item_cells.items():
-        ax.add_patch(plt.Circle((x + 0.5, y + 0.5), 0.3, facecolor=COLOURS[item][:3], edgecolor="black", linewidth=0.5))
-        ax.text(x + 0.5, y + 0.1, item, ha="center", va="top", fontsize=4.5)
+        inside = item in layout.item_containers  # drawn smaller, over what it starts in
+        ax.add_patch(plt.Circle((x + 0.5, y + 0.5), 0.15 if inside else 0.3, facecolor=COLOURS[item][:3],
+                                edgecolor="black", linewidth=0.5))
+        ax.text(x + 0.5, y + (0.9 if inside else 0.1), item, ha="center", va="bottom" if inside else "top", fontsize=4.5)
     if poses:
         xs = [p.x + 0.5 for p in poses]
         ys = [p.y + 0.5 for p in poses]

@@ -2,20 +2,24 @@
 
 PyBullet (DIRECT, ER_TINY_RENDERER) is used only to draw; the grid pose is the truth and no
 physics runs. Bodies are visual-only multibodies; the segmentation mask is mapped from body
-ids to the catalogue's segmentation ids of :mod:`icl_sim_node.core.objects`.
+ids to the catalogue's segmentation ids of :mod:`icl_sim_node.core.objects`. Each look an object
+can show (a door, lit burners, a filled cup, ...) is a body of its own, carrying the object's
+segmentation id, built the first time a frame's looks name it and kept out of sight (at
+``HIDDEN``) while they do not: unbuilt looks cost no rendering time.
 """
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from dataclasses import dataclass
+from typing import AbstractSet, Mapping
 
 import numpy as np
 import pybullet
 
 from icl_sim_node.core.layouts import WALL, Layout, Rect
 from icl_sim_node.core.objects import (
-    BACKGROUND_SEG_ID, CELL_SIZE, FLOOR_RGBA, ROBOT_RGBA, SEG_IDS, WALL_HEIGHT, WALL_RGBA,
-    Part, furniture_parts, item_parts,
+    BACKGROUND_SEG_ID, CELL_SIZE, FLOOR_RGBA, FRONTED, ROBOT_RGBA, SEG_IDS, WALL_HEIGHT, WALL_RGBA,
+    Part, furniture_parts, furniture_state_parts, item_parts, item_state_parts, state_tags,
 )
 
 #: Camera height above the floor (metres), downward pitch and vertical field of view (degrees).
@@ -32,6 +36,8 @@ HELD_DISTANCE, HELD_ANGLE_DEG = 0.42, 20.0
 WALL_SKIN = 0.004
 
 Position = tuple[float, float, float]
+#: The look tags of each object in a frame (``world.looks``); objects with none may be left out.
+Looks = Mapping[str, AbstractSet[str]]
 
 _GEOMETRY = {"box": pybullet.GEOM_BOX, "cylinder": pybullet.GEOM_CYLINDER, "sphere": pybullet.GEOM_SPHERE}
 
@@ -88,28 +94,30 @@ def _capture(client: int, size: int, view: list[float], projection: list[float])
 class HeldSprites:
     """Pictures of each item as held in front of the camera, drawn over the frame (cached).
 
-    Rendered once per (item, size) in a PyBullet client of their own, so that the held object is
-    never hidden by furniture the robot stands next to.
+    Rendered once per (item, look tags, size) in a PyBullet client of their own, so that the held
+    object is never hidden by furniture the robot stands next to.
     """
 
     def __init__(self) -> None:
         self._client: int | None = None
-        self._bodies: dict[str, int] = {}
-        self._sprites: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._bodies: dict[tuple[str, frozenset[str]], int] = {}
+        self._sprites: dict[tuple[str, frozenset[str], int], tuple[np.ndarray, np.ndarray]] = {}
 
-    def get(self, item: str, size: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(rgb, mask)`` of ``item`` held, at ``size`` x ``size``."""
-        key = (item, size)
+    def get(self, item: str, size: int, tags: AbstractSet[str] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
+        """``(rgb, mask)`` of ``item`` held, showing the looks ``tags``, at ``size`` x ``size``."""
+        look = (item, frozenset(tags))
+        key = (*look, size)
         if key not in self._sprites:
             if self._client is None:
                 self._client = pybullet.connect(pybullet.DIRECT)
-            if item not in self._bodies:
-                self._bodies[item] = _visual_body(self._client, item_parts(item), self._held_position())
-            for name, body in self._bodies.items():
-                position = self._held_position() if name == item else HIDDEN
+            if look not in self._bodies:
+                parts = item_parts(item) + tuple(part for tag in sorted(look[1]) for part in item_state_parts(item, tag))
+                self._bodies[look] = _visual_body(self._client, parts, self._held_position())
+            for shown, body in self._bodies.items():
+                position = self._held_position() if shown == look else HIDDEN
                 pybullet.resetBasePositionAndOrientation(body, position, (0, 0, 0, 1), physicsClientId=self._client)
             rgb, seg = _capture(self._client, size, *camera_matrices(0.0, 0.0, 0))
-            self._sprites[key] = (rgb, seg == self._bodies[item])
+            self._sprites[key] = (rgb, seg == self._bodies[look])
         return self._sprites[key]
 
     @staticmethod
@@ -151,6 +159,16 @@ def _wall_parts(layout: Layout, rect: Rect) -> tuple[Part, ...]:
     return inner + tuple(skins[side] for side in room_sides)
 
 
+@dataclass
+class _LookBody:
+    """One look of one object: its parts on a furniture block, or on an item it follows around."""
+
+    parts: tuple[Part, ...]
+    fixed: Position | None  # a furniture block's base; None: the item's current position
+    body: int = -1  # not built yet
+    at: Position = HIDDEN
+
+
 class Scene:
     """A layout built in its own PyBullet DIRECT client."""
 
@@ -159,18 +177,25 @@ class Scene:
         self.client = pybullet.connect(pybullet.DIRECT)
         self._item_bodies: dict[str, int] = {}
         self._item_at: dict[str, Position] = {}
+        self._looks: dict[tuple[str, str], list[_LookBody]] = {}
         seg_of_body: dict[int, int] = {}
         self._build_room()
         for name, rects in layout.furniture.items():
-            facing = layout.fridge_facing if name == "fridge" else 0
             for rect in rects:
+                facing = layout.facing(rect) if name in FRONTED else 0
                 xmin, ymin, xmax, ymax = rect_bounds(rect)
-                parts = furniture_parts(name, (xmax - xmin) / 2, (ymax - ymin) / 2, facing)
-                seg_of_body[_visual_body(self.client, parts, ((xmin + xmax) / 2, (ymin + ymax) / 2, 0.0))] = SEG_IDS[name]
+                half, base = ((xmax - xmin) / 2, (ymax - ymin) / 2), ((xmin + xmax) / 2, (ymin + ymax) / 2, 0.0)
+                seg_of_body[_visual_body(self.client, furniture_parts(name, *half, facing), base)] = SEG_IDS[name]
+                for tag in state_tags(name):
+                    look = _LookBody(furniture_state_parts(name, tag, *half, facing), base)
+                    self._looks.setdefault((name, tag), []).append(look)
         for name, position in item_positions.items():
-            body = _visual_body(self.client, item_parts(name), position)
+            facing = layout.item_facing(name) if name in FRONTED else 0
+            body = _visual_body(self.client, item_parts(name, facing), position)
             self._item_bodies[name], self._item_at[name] = body, position
             seg_of_body[body] = SEG_IDS[name]
+            for tag in state_tags(name):
+                self._looks[(name, tag)] = [_LookBody(item_state_parts(name, tag, facing), None)]
         self._robot = _visual_body(self.client, (
             Part("cylinder", (0.1, 0.6), (0, 0, 0.3), ROBOT_RGBA),
             Part("box", (0.04, 0.05, 0.04), (-0.07, 0, CAMERA_HEIGHT), ROBOT_RGBA),
@@ -191,26 +216,63 @@ class Scene:
             _visual_body(self.client, _wall_parts(layout, rect), centre)
 
     def render(self, x: float, y: float, heading: int, items: Mapping[str, Position | None], size: int,
-               held: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+               held: str | None = None, looks: Looks | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(rgb uint8 HxWx3, seg uint8 HxW)`` from the robot camera at metric (x, y, heading).
 
         ``items`` gives each item's position (None = not in the room, e.g. while held); ``held``,
-        if given, is drawn in the lower part of the frame, over everything.
+        if given, is drawn in the lower part of the frame, over everything; ``looks`` gives the
+        look tags each object shows (:func:`icl_sim_node.core.objects.state_tags`; none: every
+        object as built). An object or tag this scene cannot show is a ValueError naming it.
         """
+        looks = looks or {}
+        self._check_looks(looks)
         pybullet.resetBasePositionAndOrientation(self._robot, (x, y, 0.0), pybullet.getQuaternionFromEuler(
             (0, 0, heading * math.pi / 2)), physicsClientId=self.client)
         for name, position in items.items():
             target = HIDDEN if position is None else position
             if self._item_at[name] != target:
-                pybullet.resetBasePositionAndOrientation(self._item_bodies[name], target, (0, 0, 0, 1), physicsClientId=self.client)
+                self._put(self._item_bodies[name], target)
                 self._item_at[name] = target
+        for (name, tag), bodies in self._looks.items():
+            shown = tag in looks.get(name, ())
+            for look in bodies:
+                if shown and look.body < 0:
+                    self._build_look(name, look)
+                target = (self._item_at[name] if look.fixed is None else look.fixed) if shown else HIDDEN
+                if look.body >= 0 and look.at != target:
+                    self._put(look.body, target)
+                    look.at = target
         rgb, raw = _capture(self.client, size, *camera_matrices(x, y, heading))
         seg = self._seg_lookup[raw + 1]
         if held is not None:
-            sprite, mask = self._sprites.get(held, size)
+            sprite, mask = self._sprites.get(held, size, looks.get(held, frozenset()))
             rgb[mask] = sprite[mask]
             seg[mask] = SEG_IDS[held]
         return rgb, seg
+
+    def _build_look(self, name: str, look: _LookBody) -> None:
+        """Build the body of one look of ``name`` (out of sight), segmented as ``name``."""
+        look.body = _visual_body(self.client, look.parts, HIDDEN)
+        if look.body + 1 >= self._seg_lookup.size:
+            grown = np.full(2 * (look.body + 2), BACKGROUND_SEG_ID, dtype=np.uint8)
+            grown[:self._seg_lookup.size] = self._seg_lookup
+            self._seg_lookup = grown
+        self._seg_lookup[look.body + 1] = SEG_IDS[name]
+
+    def _put(self, body: int, position: Position) -> None:
+        pybullet.resetBasePositionAndOrientation(body, position, (0, 0, 0, 1), physicsClientId=self.client)
+
+    def _check_looks(self, looks: Looks) -> None:
+        """A ValueError unless every object of ``looks`` is in this scene and can show its tags."""
+        for name, tags in looks.items():
+            if name not in self.layout.objects:
+                raise ValueError(f"looks name {name!r}, which layout {self.layout.name!r} does not have; "
+                                 f"present: {', '.join(self.layout.objects)}")
+            if isinstance(tags, str) or not isinstance(tags, AbstractSet):
+                raise ValueError(f"the looks of the {name} must be a set of tags, got {tags!r}")
+            unknown = sorted(set(tags) - set(state_tags(name)))
+            if unknown:
+                raise ValueError(f"the {name} has no look {unknown[0]!r}; its looks: {', '.join(state_tags(name)) or 'none'}")
 
     def close(self) -> None:
         """Disconnect the PyBullet clients."""

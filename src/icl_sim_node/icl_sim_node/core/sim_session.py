@@ -14,6 +14,11 @@ A plan that is not valid (or over the plan caps of :mod:`icl_instruction_node.co
 ``plan_error`` document and is dropped; one that names an
 object this layout lacks (or a stage it does not have) gives a ``plan_error`` document, and no
 task is verified until a reset can start it.
+
+The interaction services (:data:`SERVICE_ACTIONS`: ``gripper``, ``open``, ``toggle``, ``fill``,
+``pour``, ``wash``) each carry out one action through :meth:`SimSession.interact`: one step of
+the episode, verified and paid like a move, answered with success and a sentence saying what
+happened or why nothing did (a failed interaction leaves the world as it was).
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ import dataclasses
 
 import numpy as np
 
+from icl_common.core import topics
 from icl_instruction_node.core.plan import InstructionError, Plan, check_json_length
 
 from icl_sim_node.core.episode import StartSampler, TaskEpisode, check_start_set
@@ -30,6 +36,44 @@ from icl_sim_node.core.tasks import TaskEvent
 from icl_sim_node.core.world import Action, KitchenWorld, StepOutcome
 
 WHOLE_PLAN = -1
+#: The sim's interaction services by (default) name -> their actions: a std_srvs/SetBool service
+#: has two (``data: true``, ``data: false``), a std_srvs/Trigger service one.
+SERVICE_ACTIONS: dict[str, tuple[Action, ...]] = {
+    topics.GRIPPER_SERVICE: (Action.PICK, Action.PLACE),
+    topics.OPEN_SERVICE: (Action.OPEN, Action.CLOSE),
+    topics.TOGGLE_SERVICE: (Action.SWITCH_ON, Action.SWITCH_OFF),
+    topics.FILL_SERVICE: (Action.FILL,),
+    topics.POUR_SERVICE: (Action.POUR,),
+    topics.WASH_SERVICE: (Action.WASH,),
+}
+
+
+def takes_bool(service: str) -> bool:
+    """Whether interaction service ``service`` is a SetBool (else a Trigger); ValueError if unknown."""
+    return len(_actions_of(service)) == 2
+
+
+def service_action(service: str, data: bool = True) -> Action:
+    """The action a call of ``service`` carries out (``data`` picks one of a SetBool's two)."""
+    actions = _actions_of(service)
+    return actions[0] if data or len(actions) == 1 else actions[1]
+
+
+def service_call(action: int) -> tuple[str, bool | None]:
+    """The service that carries out ``action`` and the SetBool ``data`` that picks it (None: a
+    Trigger); ValueError for a motion, naming the actions services carry out."""
+    for service, actions in SERVICE_ACTIONS.items():
+        if action in actions:
+            data = action == actions[0] if len(actions) == 2 else None
+            return service, data
+    served = ", ".join(f"{int(a)} {a.name.lower()}" for actions in SERVICE_ACTIONS.values() for a in actions)
+    raise ValueError(f"action {int(action)} is not carried out by a service; services carry out {served}")
+
+
+def _actions_of(service: str) -> tuple[Action, ...]:
+    if service not in SERVICE_ACTIONS:
+        raise ValueError(f"unknown interaction service {service!r}; known: {', '.join(SERVICE_ACTIONS)}")
+    return SERVICE_ACTIONS[service]
 
 
 class SimSession:
@@ -77,10 +121,11 @@ class SimSession:
             self._task = dataclasses.replace(self._task, completed=())
         return step.outcome, self._document("action", outcome=step.outcome, reward=step.reward)
 
-    def gripper(self, pick: bool, stamp: Stamp = (0, 0)) -> tuple[bool, str, SimState]:
-        """``/gripper``: pick up (True) or place (False); ``(success, what happened, document)``."""
-        outcome, document = self.act(Action.PICK if pick else Action.PLACE, stamp)
-        return outcome.event in ("picked", "placed"), describe(outcome), document
+    def interact(self, service: str, data: bool = True, stamp: Stamp = (0, 0)) -> tuple[bool, str, SimState]:
+        """A call of interaction service ``service`` (:data:`SERVICE_ACTIONS`; ``data`` is a SetBool's,
+        e.g. ``gripper`` true picks up, false places): ``(success, what happened, document)``."""
+        outcome, document = self.act(service_action(service, data), stamp)
+        return outcome.event != "failed", describe(outcome), document
 
     def set_plan(self, message: str, stamp: Stamp = (0, 0)) -> SimState:
         """Take a plan message (:class:`TaskRequest` JSON); bad ones are reported (see the module
@@ -138,9 +183,12 @@ class SimSession:
 
 
 def describe(outcome: StepOutcome) -> str:
-    """A short sentence for a gripper outcome, e.g. "picked bread" or "hand empty"."""
-    if outcome.event == "picked":
-        return f"picked {outcome.object}"
-    if outcome.event == "placed":
-        return f"placed {outcome.object} {outcome.relation} {outcome.receptacle}"
-    return outcome.reason or outcome.event
+    """A short sentence for an outcome: what was done to what ("picked bread", "placed bread in
+    fridge", "switched on sink", "poured kettle in pot", "filled cup at sink"), else why nothing was
+    ("hand empty")."""
+    if outcome.event == "failed" or outcome.object is None:
+        return outcome.reason or outcome.event
+    words = [outcome.event.replace("_", " "), outcome.object]
+    if outcome.receptacle is not None:
+        words += [outcome.relation or "at", outcome.receptacle]
+    return " ".join(words)

@@ -2,8 +2,10 @@
 
 Each subtask checks itself (:meth:`icl_instruction_node.core.subtasks.Subtask.verify`, in the
 style of BabyAI's verifiers) on the state after each step. Subtasks complete in order; one step
-can complete several. Picking up an object the plan does not pick (:attr:`Plan.picks`), or
-placing an object anywhere the plan does not place it (:attr:`Plan.places`), fails the episode.
+can complete several. Picking up an object the plan does not pick (:attr:`Plan.picks`), placing
+an object anywhere the plan does not place it (:attr:`Plan.places`), or pouring into a container
+the plan does not pour into (:attr:`Plan.pours`) fails the episode; opening, switching, filling
+and washing never do. An episode of a plan starts in :func:`start_state`.
 """
 from __future__ import annotations
 
@@ -13,7 +15,15 @@ from typing import Any
 from icl_instruction_node.core.plan import InstructionError, Plan
 
 from icl_sim_node.core.rewards import RewardConfig
-from icl_sim_node.core.world import KitchenWorld, StepOutcome, WorldState
+from icl_sim_node.core.world import KitchenWorld, Pose, StepOutcome, WorldState
+
+
+def start_state(plan: Plan | None, pose: Pose) -> WorldState:
+    """Where an episode of ``plan`` starts at ``pose``: the layout's look, hand empty, with every
+    openable the plan opens shut and every object it washes dirty (no plan: the layout's look)."""
+    if plan is None:
+        return WorldState(pose)
+    return WorldState(pose, closed=tuple(sorted(plan.opens)), dirty=tuple(sorted(plan.washes)))
 
 
 def check_plan(world: KitchenWorld, plan: Plan) -> None:
@@ -24,12 +34,16 @@ def check_plan(world: KitchenWorld, plan: Plan) -> None:
 
 
 def failure(plan: Plan, outcome: StepOutcome) -> str | None:
-    """Why ``outcome`` fails the episode under ``plan`` (wrong pick or wrong place), or None."""
+    """Why ``outcome`` fails the episode under ``plan`` (wrong pick, place or pour target), or None."""
     if outcome.event == "picked" and outcome.object not in plan.picks:
         return f"picked up {outcome.object!r}; the plan picks {', '.join(sorted(plan.picks)) or 'nothing'}"
     if outcome.event == "placed" and (outcome.object, outcome.receptacle) not in plan.places:
         allowed = ", ".join(f"{o} on {r}" for o, r in sorted(plan.places)) or "nothing"
         return f"placed {outcome.object!r} on {outcome.receptacle!r}; the plan places {allowed}"
+    if outcome.event == "poured":
+        targets = sorted({target for _, target in plan.pours})
+        if outcome.receptacle not in targets:
+            return f"poured into {outcome.receptacle!r}; the plan pours into {', '.join(targets) or 'nothing'}"
     return None
 
 

@@ -1,25 +1,31 @@
-"""The kitchen world: grid motion, pick and place, visibility and cached rendering.
+"""The kitchen world: grid motion, pick and place, Table I's interactions, visibility and cached
+rendering.
 
-The discrete state (pose on the 0.25 m grid, held object, placed objects) is the truth and
-every transition is plain Python; PyBullet (:mod:`icl_sim_node.core.scene`) only draws a state.
-Frames and visibility are computed once per state and cached, so stepping through states seen
-before costs no rendering at all.
+The discrete state (pose on the 0.25 m grid, held object, placed objects, which doors are shut,
+what is switched on, what holds what, what is dirty) is the truth and every transition is plain
+Python; PyBullet (:mod:`icl_sim_node.core.scene`) only draws a state. Every interaction acts on
+the nearest visible object within reach that it applies to (:meth:`KitchenWorld.transition`);
+when there is none it fails with a reason and changes nothing. Frames and visibility are computed
+once per state and cached, so stepping through states seen before costs no rendering at all.
 """
 from __future__ import annotations
 
 import math
 import random
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
-from typing import Any, Generic, Hashable, Sequence, TypeVar
+from typing import Any, Callable, Collection, Generic, Hashable, Sequence, TypeVar
 
 import numpy as np
 
-from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES, place_relation
+from icl_instruction_node.core.catalogue import (
+    FILLABLE, OPENABLE, PICKABLE, POUR_SOURCES, POUR_TARGETS, RECEPTACLES, SOURCES, SUBSTANCES, TOGGLEABLE, WASHABLE,
+    WATER_TAP, can_hold, place_relation,
+)
 
 from icl_sim_node.core.layouts import HEADING_STEPS, LAYOUTS, Cell, Layout, get_layout
-from icl_sim_node.core.objects import PLATE_HEIGHT, SEG_NAMES, SURFACE_HEIGHTS
+from icl_sim_node.core.objects import CLOSED, DIRTY, ITEM_RECEPTACLES, ON, SEG_NAMES, SURFACE_HEIGHTS, place_offset
 from icl_sim_node.core.scene import Position, Scene, cell_centre, rect_bounds
 
 #: AI2-THOR's visibilityDistance: an object further than this is never visible (metres).
@@ -37,17 +43,30 @@ HEADING_NAMES: tuple[str, ...] = ("east", "north", "west", "south")
 
 
 class Action(IntEnum):
-    """The five primitive actions (ids fixed by DESIGN.md)."""
+    """The primitive actions: DESIGN.md's five (ids 0-4), then Table I's interactions, appended.
+
+    The agent's actions are 0..9; CLOSE and SWITCH_OFF exist for the sim node's services
+    (``open`` / ``toggle`` with ``data: false``), and no plan needs them.
+    """
 
     FORWARD = 0
     LEFT = 1
     RIGHT = 2
     PICK = 3
     PLACE = 4
+    OPEN = 5
+    SWITCH_ON = 6
+    FILL = 7
+    POUR = 8
+    WASH = 9
+    CLOSE = 10
+    SWITCH_OFF = 11
 
 
 #: Action id -> lower-case name ("forward", "left", "right", "pick", "place").
 ACTION_NAMES: dict[int, str] = {a.value: a.name.lower() for a in Action}
+#: The agent's actions are ids 0..N_AGENT_ACTIONS-1 (CLOSE and SWITCH_OFF are the services' own).
+N_AGENT_ACTIONS = Action.WASH + 1
 
 
 #: The camera image sizes the world renders (pixels per side, both ends included).
@@ -98,21 +117,68 @@ class Pose:
 
 @dataclass(frozen=True)
 class WorldState:
-    """The whole discrete state: robot pose, held object, and ``(object, receptacle)`` placements
-    (sorted)."""
+    """The whole discrete state: robot pose, held object, ``(object, receptacle)`` placements and
+    the object states (every tuple sorted).
+
+    The defaults are the layout's look: every door open (the paper's open-fronted fridge),
+    everything switched off, every fillable empty (sources never run out), everything clean.
+    """
 
     pose: Pose
     held: str | None = None
     placed: tuple[tuple[str, str], ...] = ()
+    closed: tuple[str, ...] = ()  # openables whose door is shut
+    switched_on: tuple[str, ...] = ()  # toggleables that are on
+    contents: tuple[tuple[str, str], ...] = ()  # (container, substance) of filled containers
+    dirty: tuple[str, ...] = ()  # washable objects that are dirty
 
     def receptacle_of(self, item: str) -> str | None:
         """Where ``item`` has been placed, or None."""
         return next((receptacle for placed, receptacle in self.placed if placed == item), None)
 
+    def is_open(self, name: str) -> bool:
+        """Whether openable ``name`` is open (anything else counts as open: it has no door)."""
+        return name not in self.closed
+
+    def is_on(self, name: str) -> bool:
+        """Whether toggleable ``name`` is switched on."""
+        return name in self.switched_on
+
+    def contents_of(self, container: str) -> str | None:
+        """What ``container`` holds (a filled container's substance; not a source's supply), or None."""
+        return next((substance for held, substance in self.contents if held == container), None)
+
+    def is_dirty(self, name: str) -> bool:
+        """Whether ``name`` is dirty."""
+        return name in self.dirty
+
+
+def looks(state: WorldState) -> dict[str, frozenset[str]]:
+    """The state tags the scene draws, per object that has any: "closed" (a shut openable), "on"
+    (a toggleable switched on), the substance a filled container holds ("water", "cereal",
+    "milk") and "dirty"."""
+    tags: dict[str, set[str]] = {}
+    for name, tag in ([(name, CLOSED) for name in state.closed] + [(name, ON) for name in state.switched_on]
+                      + list(state.contents) + [(name, DIRTY) for name in state.dirty]):
+        tags.setdefault(name, set()).add(tag)
+    return {name: frozenset(found) for name, found in tags.items()}
+
+
+def sight(state: WorldState) -> WorldState:
+    """The part of ``state`` that visibility depends on: pose, held object, placements and shut
+    doors (what moves or hides objects). Switches, contents and dirt only mark an object, so the
+    segmentation visibility is measured on leaves them out, and a state that differs from another
+    only in them sees the same objects."""
+    if state.switched_on or state.contents or state.dirty:
+        return WorldState(state.pose, state.held, state.placed, state.closed)
+    return state
+
 
 @dataclass(frozen=True)
 class StepOutcome:
-    """What one action did: ``event`` is moved, blocked, turned, picked, placed or failed."""
+    """What one action did: ``event`` is moved, blocked, turned, picked, placed, opened, closed,
+    switched_on, switched_off, filled, poured, washed or failed (with a ``reason``). ``object`` is
+    what was acted on; ``receptacle`` where it was placed, the pour's target or the sink."""
 
     action: int
     event: str
@@ -197,6 +263,64 @@ class LRUCache(Generic[K, V]):
         return len(self._entries)
 
 
+@dataclass(frozen=True)
+class FlagChange:
+    """What one of the actions that open, close or switch does: it adds its target to (``sets``)
+    or removes it from the WorldState field ``field``, whose names have the flag."""
+
+    field: str
+    names: tuple[str, ...]  # the objects it applies to
+    sets: bool
+    event: str
+    done_word: str  # what an object already in the wanted state is: "the fridge is already open"
+    kind: str  # what the objects do: "nothing that opens (fridge, cabinet) visible within 1.0 m"
+
+
+FLAG_CHANGES: dict[int, FlagChange] = {
+    Action.OPEN: FlagChange("closed", OPENABLE, False, "opened", "open", "opens"),
+    Action.CLOSE: FlagChange("closed", OPENABLE, True, "closed", "closed", "closes"),
+    Action.SWITCH_ON: FlagChange("switched_on", TOGGLEABLE, True, "switched_on", "on", "switches on"),
+    Action.SWITCH_OFF: FlagChange("switched_on", TOGGLEABLE, False, "switched_off", "off", "switches off"),
+}
+#: The fields of a :meth:`KitchenWorld.state_key`; keys written before Table I have the first six.
+STATE_KEY_FIELDS: tuple[str, ...] = ("layout", "x", "y", "heading", "held", "placed",
+                                     "closed", "switched_on", "contents", "dirty")
+PAPER_STATE_KEY_LENGTH = 6
+
+
+def _failed(action: int, reason: str) -> StepOutcome:
+    return StepOutcome(action, "failed", reason=reason)
+
+
+def _closest(seen: VisibleObject) -> tuple[float, float, str]:
+    """Nearest first; then the larger in view; then by name."""
+    return seen.distance, -seen.pixel_fraction, seen.name
+
+
+def _check_names(field: str, names: Sequence[str], allowed: Collection[str]) -> None:
+    """A ValueError naming the entries of state field ``field`` that are not ``allowed``, or a
+    field that is not sorted without repeats."""
+    bad = [name for name in names if name not in allowed]
+    if bad:
+        raise ValueError(f"{field} names {', '.join(map(repr, bad))}, which it cannot hold; allowed: {', '.join(allowed)}")
+    if list(names) != sorted(set(names)):
+        raise ValueError(f"{field} {tuple(names)!r} must be sorted, each name once")
+
+
+def _names(value: Any) -> tuple[str, ...]:
+    """A state key's list of names as a tuple (a bare string is not a list of names)."""
+    if isinstance(value, str):
+        raise ValueError(f"{value!r} is not a list of names")
+    return tuple(str(name) for name in value)
+
+
+def _pairs(value: Any) -> tuple[tuple[str, str], ...]:
+    """A state key's list of ``(name, name)`` pairs as a tuple of tuples."""
+    if isinstance(value, str):
+        raise ValueError(f"{value!r} is not a list of pairs")
+    return tuple((str(a), str(b)) for a, b in value)
+
+
 def _point_to_rect(x: float, y: float, bounds: tuple[float, float, float, float]) -> float:
     xmin, ymin, xmax, ymax = bounds
     return math.hypot(max(xmin - x, 0.0, x - xmax), max(ymin - y, 0.0, y - ymax))
@@ -211,12 +335,21 @@ class KitchenWorld:
         self._free = frozenset(self.layout.free_cells)
         self._homes: dict[str, Position] = {
             item: (*cell_centre(cell), SURFACE_HEIGHTS[self.layout.furniture_at(cell)])
-            for item, cell in self.layout.item_cells.items()
+            for item, cell in self.layout.item_cells.items() if item not in self.layout.item_containers
         }
+        self._spots = {name: self._place_spot(name) for name in RECEPTACLES if name in self.layout.objects}
+        self._residents: dict[str, tuple[str, ...]] = {}  # receptacle -> the items that start in or on it
+        for item, container in self.layout.item_containers.items():
+            self._residents[container] = (*self._residents.get(container, ()), item)
+            self._homes[item] = self._slot(container, len(self._residents[container]) - 1)
         self.scene = Scene(self.layout, self._homes)
         self._frames: LRUCache[WorldState, tuple[np.ndarray, np.ndarray]] = LRUCache(self.config.render_cache_size)
         self._visibility: LRUCache[WorldState, dict[str, VisibleObject]] = LRUCache(VISIBILITY_CACHE_SIZE)
         self._rng = random.Random(self.config.seed)
+        self._acts: dict[int, Callable[[WorldState], tuple[WorldState, StepOutcome]]] = {
+            Action.PICK: self._pick, Action.PLACE: self._place, Action.FILL: self._fill, Action.POUR: self._pour,
+            Action.WASH: self._wash,
+        }
         self._state = self.reset()
 
     # --- the grid -------------------------------------------------------------------------
@@ -242,7 +375,8 @@ class KitchenWorld:
     # --- episodes -------------------------------------------------------------------------
     def reset(self, seed: int | None = None, start_pose: Pose | tuple[int, int, int] | None = None) -> WorldState:
         """Start an episode at ``start_pose`` (default: a random free pose), hand empty, every item
-        at home. ``seed`` reseeds the world's random generator first."""
+        at home, every object in the layout's look. ``seed`` reseeds the world's random generator
+        first."""
         if seed is not None:
             self._rng = random.Random(seed)
         if start_pose is None:
@@ -264,79 +398,181 @@ class KitchenWorld:
         return self._state
 
     def set_state(self, state: WorldState) -> None:
-        """Jump to ``state`` (its cell must be free and its objects in this layout)."""
+        """Jump to ``state`` (checked by :meth:`check_state`)."""
+        self._state = self.check_state(state)
+
+    def check_state(self, state: WorldState) -> WorldState:
+        """``state`` if this world can be in it (its cell free, every object it names in this
+        layout and of the kind its field takes, every tuple sorted), else a ValueError naming
+        the bad part."""
         self._check_free(state.pose.cell)
         if state.held is not None and state.held not in PICKABLE:
             raise ValueError(f"held object {state.held!r} is not pickable; allowed: {', '.join(PICKABLE)}")
+        _check_names("closed", state.closed, OPENABLE)
+        _check_names("switched_on", state.switched_on, TOGGLEABLE)
+        _check_names("contents", [container for container, _ in state.contents], POUR_TARGETS)
+        _check_names("dirty", state.dirty, WASHABLE)
+        unknown = sorted({substance for _, substance in state.contents} - set(SUBSTANCES))
+        if unknown:
+            raise ValueError(f"contents name unknown substance(s) {', '.join(map(repr, unknown))}; "
+                             f"supported: {', '.join(SUBSTANCES)}")
         for name in ([state.held] if state.held else []) + [name for pair in state.placed for name in pair]:
             self.check_object(name)
-        self._state = state
+        for name in (*state.closed, *state.switched_on, *(container for container, _ in state.contents), *state.dirty):
+            self.check_object(name)
+        return state
 
     def step(self, action: int) -> StepOutcome:
-        """Carry out one action (0 forward, 1 left, 2 right, 3 pick up, 4 place)."""
+        """Carry out one action (an :class:`Action` id) and say what it did."""
         self._state, outcome = self.transition(self._state, action)
         return outcome
 
     def transition(self, state: WorldState, action: int) -> tuple[WorldState, StepOutcome]:
-        """The state after ``action`` in ``state``, and what happened (pure: changes nothing)."""
+        """The state after ``action`` in ``state``, and what happened (pure: changes nothing).
+
+        Each interaction acts on the nearest visible object within reach it applies to: pick up
+        a pickable, place the held object on a receptacle (not into a shut one), open / close
+        an openable that is closed / open, switch a toggleable on / off, fill the held
+        fillable at the running sink, pour what the held object holds (a source never runs out;
+        a filled container empties) into an empty container, wash the held object at the
+        running sink. A failure changes nothing.
+        """
         action = check_action(action)
         if action == Action.FORWARD:
             ahead = state.pose.ahead()
             if ahead not in self._free:
                 blocker = self.layout.furniture_at(ahead) or "wall"
                 return state, StepOutcome(action, "blocked", reason=f"{blocker} ahead")
-            return WorldState(Pose(*ahead, state.pose.heading), state.held, state.placed), StepOutcome(action, "moved")
+            return replace(state, pose=Pose(*ahead, state.pose.heading)), StepOutcome(action, "moved")
         if action in (Action.LEFT, Action.RIGHT):
             pose = state.pose.turned(1 if action == Action.LEFT else -1)
-            return WorldState(pose, state.held, state.placed), StepOutcome(action, "turned")
-        if action == Action.PICK:
-            return self._pick(state)
-        return self._place(state)
+            return replace(state, pose=pose), StepOutcome(action, "turned")
+        if action in FLAG_CHANGES:
+            return self._change_flag(state, action)
+        return self._acts[action](state)
+
+    def _nearest(self, state: WorldState, names: Collection[str],
+                 rank: Callable[[VisibleObject], Any] = _closest) -> str | None:
+        """The first by ``rank`` (default: the nearest) of the objects named in ``names`` that are
+        visible and within reach in ``state`` (never the held one: it is not in view), or None."""
+        reachable = [seen for name, seen in self.visible(state).items() if name in names and seen.distance <= REACH_DISTANCE]
+        return min(reachable, key=rank).name if reachable else None
 
     def _pick(self, state: WorldState) -> tuple[WorldState, StepOutcome]:
         if state.held is not None:
-            return state, StepOutcome(Action.PICK, "failed", reason=f"hand full (holding {state.held})")
-        reachable = [v for v in self.visible(state).values() if v.name in PICKABLE and v.distance <= REACH_DISTANCE]
-        if not reachable:
-            return state, StepOutcome(Action.PICK, "failed", reason=f"no pickable object visible within {REACH_DISTANCE} m")
-        item = min(reachable, key=lambda v: (v.distance, -v.pixel_fraction, v.name)).name
+            return state, _failed(Action.PICK, f"hand full (holding {state.held})")
+        item = self._nearest(state, PICKABLE)
+        if item is None:
+            return state, _failed(Action.PICK, f"no pickable object visible within {REACH_DISTANCE} m")
         placed = tuple(pair for pair in state.placed if pair[0] != item)
-        return WorldState(state.pose, item, placed), StepOutcome(Action.PICK, "picked", object=item)
+        return replace(state, held=item, placed=placed), StepOutcome(Action.PICK, "picked", object=item)
 
     def _place(self, state: WorldState) -> tuple[WorldState, StepOutcome]:
         if state.held is None:
-            return state, StepOutcome(Action.PLACE, "failed", reason="hand empty")
-        reachable = [v.name for v in self.visible(state).values() if v.name in RECEPTACLES and v.distance <= REACH_DISTANCE]
-        if not reachable:
-            return state, StepOutcome(Action.PLACE, "failed", reason=f"no receptacle visible within {REACH_DISTANCE} m")
+            return state, _failed(Action.PLACE, "hand empty")
         x, y = cell_centre(state.pose.cell)
-        receptacle = min(reachable, key=lambda r: (math.dist((x, y), self._place_spot(r)[:2]), r))
+        receptacle = self._nearest(state, RECEPTACLES,
+                                   rank=lambda seen: (math.dist((x, y), self._spots[seen.name][:2]), seen.name))
+        if receptacle is None:
+            return state, _failed(Action.PLACE, f"no receptacle visible within {REACH_DISTANCE} m")
+        if not state.is_open(receptacle):
+            return state, _failed(Action.PLACE, f"the {receptacle} is closed")
+        if not can_hold(receptacle, state.held):
+            return state, _failed(Action.PLACE, f"the {receptacle} cannot hold the {state.held}")
         placed = tuple(sorted(state.placed + ((state.held, receptacle),)))
         outcome = StepOutcome(Action.PLACE, "placed", object=state.held, receptacle=receptacle, relation=place_relation(receptacle))
-        return WorldState(state.pose, None, placed), outcome
+        return replace(state, held=None, placed=placed), outcome
+
+    def _change_flag(self, state: WorldState, action: int) -> tuple[WorldState, StepOutcome]:
+        change = FLAG_CHANGES[action]
+        flagged: tuple[str, ...] = getattr(state, change.field)
+        target = self._nearest(state, [name for name in change.names if (name in flagged) != change.sets])
+        if target is None:
+            present = self._nearest(state, change.names)
+            return state, _failed(action, f"the {present} is already {change.done_word}" if present else
+                                  f"nothing that {change.kind} ({', '.join(change.names)}) visible within {REACH_DISTANCE} m")
+        names = sorted({*flagged, target} if change.sets else set(flagged) - {target})
+        return replace(state, **{change.field: tuple(names)}), StepOutcome(action, change.event, object=target)
+
+    def _holding(self, state: WorldState, action: int, allowed: Collection[str], cannot: str) -> StepOutcome | None:
+        """The failure of an action on the held object when the hand is empty or holds something
+        not in ``allowed`` (``cannot``: "cannot be filled"), else None."""
+        if state.held is None:
+            return _failed(action, "hand empty")
+        return None if state.held in allowed else _failed(action, f"the {state.held} {cannot}")
+
+    def _at_running_sink(self, state: WorldState, action: int) -> StepOutcome | None:
+        """The failure of an action that needs running water when no sink is in reach or it is
+        off, else None."""
+        if self._nearest(state, (WATER_TAP,)) is None:
+            return _failed(action, f"no {WATER_TAP} within reach")
+        return None if state.is_on(WATER_TAP) else _failed(action, f"the {WATER_TAP} is off")
+
+    def _fill(self, state: WorldState) -> tuple[WorldState, StepOutcome]:
+        failure = self._holding(state, Action.FILL, FILLABLE, "cannot be filled")
+        if failure is None and state.contents_of(state.held) is not None:
+            failure = _failed(Action.FILL, f"the {state.held} is already full")
+        failure = failure or self._at_running_sink(state, Action.FILL)
+        if failure is not None:
+            return state, failure
+        contents = tuple(sorted(state.contents + ((state.held, "water"),)))
+        return replace(state, contents=contents), StepOutcome(Action.FILL, "filled", object=state.held, receptacle=WATER_TAP)
+
+    def _pour(self, state: WorldState) -> tuple[WorldState, StepOutcome]:
+        failure = self._holding(state, Action.POUR, POUR_SOURCES, "does not pour")
+        if failure is not None:
+            return state, failure
+        source = state.held
+        substance = SOURCES.get(source) or state.contents_of(source)
+        if substance is None:
+            return state, _failed(Action.POUR, f"the {source} is empty")
+        target = self._nearest(state, [name for name in POUR_TARGETS if state.contents_of(name) is None])
+        if target is None:
+            full = self._nearest(state, POUR_TARGETS)
+            return state, _failed(Action.POUR, f"the {full} is full" if full else "no container within reach")
+        kept = tuple(pair for pair in state.contents if pair[0] != source)  # a source's own supply is not in contents
+        outcome = StepOutcome(Action.POUR, "poured", object=source, receptacle=target, relation="in")
+        return replace(state, contents=tuple(sorted(kept + ((target, substance),)))), outcome
+
+    def _wash(self, state: WorldState) -> tuple[WorldState, StepOutcome]:
+        failure = self._holding(state, Action.WASH, WASHABLE, "cannot be washed") or self._at_running_sink(state, Action.WASH)
+        if failure is not None:
+            return state, failure
+        dirty = tuple(name for name in state.dirty if name != state.held)
+        return replace(state, dirty=dirty), StepOutcome(Action.WASH, "washed", object=state.held, receptacle=WATER_TAP)
 
     # --- where things are -----------------------------------------------------------------
     def _place_spot(self, receptacle: str) -> Position:
-        if receptacle == "fridge":
-            (rect,) = self.layout.furniture["fridge"]
-            xmin, ymin, xmax, ymax = rect_bounds(rect)
-            return (xmin + xmax) / 2, (ymin + ymax) / 2, SURFACE_HEIGHTS["fridge"]
-        if receptacle == "plate":
-            x, y, z = self._homes["plate"]
-            return x, y, z + PLATE_HEIGHT
+        """Where the first object placed on ``receptacle`` goes: an item receptacle's own spot
+        (:func:`~icl_sim_node.core.objects.place_offset`), the middle of the inner shelf of
+        furniture things go in (fridge, cabinet), else the centre of its place cell's top."""
+        if receptacle in ITEM_RECEPTACLES:
+            x, y, z = self._homes[receptacle]
+            dx, dy, dz = place_offset(receptacle, self.layout.item_facing(receptacle))
+            return x + dx, y + dy, z + dz
+        if place_relation(receptacle) == "in":
+            xmin, ymin, xmax, ymax = rect_bounds(self.layout.furniture[receptacle][0])
+            return (xmin + xmax) / 2, (ymin + ymax) / 2, SURFACE_HEIGHTS[receptacle]
         cell = self.layout.place_cell(receptacle)
         return (*cell_centre(cell), SURFACE_HEIGHTS[receptacle])
 
+    def _slot(self, receptacle: str, slot: int) -> Position:
+        """Where the ``slot``-th object in or on ``receptacle`` stands."""
+        x, y, z = self._spots[receptacle]
+        dx, dy = SLOT_OFFSETS[slot % len(SLOT_OFFSETS)]
+        return x + dx, y + dy, z + 0.12 * (slot // len(SLOT_OFFSETS))
+
     def item_positions(self, state: WorldState) -> dict[str, Position | None]:
-        """Where each item stands in ``state`` (None while held)."""
+        """Where each item stands in ``state`` (None while held). On a receptacle the items that
+        start there and are still at home keep the first slots; placed items follow, sorted."""
         positions: dict[str, Position | None] = dict(self._homes)
         positions.update({state.held: None} if state.held else {})
         for receptacle in {r for _, r in state.placed}:
-            on_it = sorted(item for item, r in state.placed if r == receptacle)
-            x, y, z = self._place_spot(receptacle)
-            for slot, item in enumerate(on_it):
-                dx, dy = SLOT_OFFSETS[slot % len(SLOT_OFFSETS)]
-                positions[item] = (x + dx, y + dy, z + 0.12 * (slot // len(SLOT_OFFSETS)))
+            at_home = [item for item in self._residents.get(receptacle, ())
+                       if item != state.held and state.receptacle_of(item) is None]
+            placed = sorted(item for item, r in state.placed if r == receptacle)
+            for slot, item in enumerate(at_home + placed):
+                positions[item] = self._slot(receptacle, slot)
         return positions
 
     def distance(self, name: str, state: WorldState | None = None) -> float:
@@ -350,8 +586,9 @@ class KitchenWorld:
 
     # --- seeing ---------------------------------------------------------------------------
     def visible(self, state: WorldState | None = None) -> dict[str, VisibleObject]:
-        """The visible objects of ``state`` by name (held object excluded), cached per state."""
-        state = state or self._state
+        """The visible objects of ``state`` by name (held object excluded), cached per
+        :func:`sight` of the state."""
+        state = sight(state or self._state)
         found = self._visibility.get(state)
         if found is None:
             found = self._measure_visibility(state)
@@ -391,7 +628,7 @@ class KitchenWorld:
     def _draw(self, state: WorldState, size: int, show_held: bool) -> tuple[np.ndarray, np.ndarray]:
         x, y = cell_centre(state.pose.cell)
         return self.scene.render(x, y, state.pose.heading, self.item_positions(state), size,
-                                 held=state.held if show_held else None)
+                                 held=state.held if show_held else None, looks=looks(state))
 
     def _frame(self, state: WorldState) -> tuple[np.ndarray, np.ndarray]:
         frame = self._frames.get(state)
@@ -422,26 +659,34 @@ class KitchenWorld:
 
     # --- keys and ground truth ------------------------------------------------------------
     def state_key(self, state: WorldState | None = None) -> tuple:
-        """Hashable key of a discrete state: ``(layout, x, y, heading, held or "", placed)``."""
+        """Hashable key of a discrete state: its :data:`STATE_KEY_FIELDS`, ``(layout, x, y,
+        heading, held or "", placed, closed, switched_on, contents, dirty)``."""
         state = state or self._state
         pose = state.pose
-        return self.layout.name, pose.x, pose.y, pose.heading, state.held or "", state.placed
+        return (self.layout.name, pose.x, pose.y, pose.heading, state.held or "", state.placed,
+                state.closed, state.switched_on, state.contents, state.dirty)
 
     def state_from_key(self, key: Sequence) -> WorldState:
-        """The state a :meth:`state_key` stands for (checked against this world)."""
+        """The state a :meth:`state_key` stands for (checked against this world); a key of the
+        first six fields only (written before Table I) has the layout's look."""
         try:
-            layout, x, y, heading, held, placed = key
-            state = WorldState(Pose(int(x), int(y), int(heading)), held or None, tuple((str(a), str(b)) for a, b in placed))
+            if len(key) not in (PAPER_STATE_KEY_LENGTH, len(STATE_KEY_FIELDS)):
+                raise ValueError(f"{len(key)} fields")
+            layout, x, y, heading, held, placed, *states = key
+            closed, switched_on, contents, dirty = states or ((), (), (), ())
+            state = WorldState(Pose(int(x), int(y), int(heading)), held or None, _pairs(placed), _names(closed),
+                               _names(switched_on), _pairs(contents), _names(dirty))
         except (TypeError, ValueError) as error:
-            raise ValueError(f"malformed state key {key!r}: {error}; expected (layout, x, y, heading, held, placed)") from None
+            raise ValueError(f"malformed state key {key!r}: {error}; expected ({', '.join(STATE_KEY_FIELDS)}) "
+                             f"or its first {PAPER_STATE_KEY_LENGTH}") from None
         if layout != self.layout.name:
             raise ValueError(f"state key of layout {layout!r} given to a world of layout {self.layout.name!r}")
-        self._check_free(state.pose.cell)
-        return state
+        return self.check_state(state)
 
     def ground_truth(self, state: WorldState | None = None) -> dict[str, Any]:
-        """JSON-able truth of a state: pose, held object, placements, visible objects (with pixel
-        share, distance and centroid) and which of them are within reach."""
+        """JSON-able truth of a state: pose, held object, placements, the object states (closed,
+        switched on, contents, dirty), visible objects (with pixel share, distance and centroid)
+        and which of them are within reach."""
         state = state or self._state
         visible = self.visible(state)
         return {
@@ -451,6 +696,10 @@ class KitchenWorld:
             "heading_name": HEADING_NAMES[state.pose.heading],
             "held": state.held,
             "placed": [{"object": o, "receptacle": r, "relation": place_relation(r)} for o, r in state.placed],
+            "closed": list(state.closed),
+            "switched_on": list(state.switched_on),
+            "contents": [{"container": c, "substance": s} for c, s in state.contents],
+            "dirty": list(state.dirty),
             "visible": [v.to_dict() for v in visible.values()],
             "in_reach": [name for name, v in visible.items() if v.distance <= REACH_DISTANCE],
         }

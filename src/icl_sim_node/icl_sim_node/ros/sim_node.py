@@ -6,15 +6,19 @@ Publishes ``/camera/image_raw`` (rgb8, frame ``camera_optical_frame``), its ``/c
 (a plan only gives a ``/sim/state`` document); they are latched (transient-local, depth 1), so a node that starts later still gets the current
 frame. Subscribes ``/cmd_vel`` (discrete mode: one Twist = one primitive; continuous mode:
 velocity integrated at ``control_rate_hz``) and ``/instruction/stages`` (the plan whose task
-events ``/sim/state`` reports). Serves ``/gripper`` (SetBool: true picks up, false places) and
-``/sim/reset`` (Trigger), each with a queue of ``SERVICE_QUEUE_DEPTH`` requests. Bad input is
-logged (throttled, clipped) and ignored; it never stops the node. One warning at start says when
-other hosts can reach the domain (docs/security.md).
+events ``/sim/state`` reports). Serves ``/gripper`` (SetBool: true picks up, false places), Table
+I's interactions ``/open`` and ``/toggle`` (SetBool: true opens / switches on, false closes /
+switches off), ``/fill``, ``/pour`` and ``/wash`` (Trigger), each one step of the episode
+(:meth:`SimSession.interact`, docs/ros.md "Interaction services"), and ``/sim/reset`` (Trigger),
+each with a queue of ``SERVICE_QUEUE_DEPTH`` requests. Bad input is logged (throttled, clipped)
+and ignored; it never stops the node. One warning at start says when other hosts can reach the
+domain (docs/security.md).
 """
 from __future__ import annotations
 
 import sys
 import time
+from functools import partial
 from typing import Any, Sequence
 
 from geometry_msgs.msg import Twist
@@ -25,12 +29,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from icl_common.core import topics
 from icl_common.core.log_text import clip
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, SERVICE_QOS, declare_config, run_node, warn_if_domain_open
 from icl_sim_node.core.camera_model import (BASE_FRAME, CAMERA_OPTICAL_FRAME, DISTORTION_MODEL, ODOM_FRAME,
                                             camera_info_topic, intrinsics)
 from icl_sim_node.core.sim_config import SimNodeConfig
-from icl_sim_node.core.sim_session import SimSession
+from icl_sim_node.core.sim_session import SERVICE_ACTIONS, SimSession, takes_bool
 from icl_sim_node.core.sim_state import SimState
 from icl_sim_node.core.twist_motion import TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
@@ -57,7 +62,8 @@ class SimNode(Node):
         self._state_pub = self.create_publisher(String, self.config.state_topic, LATCHED_QOS)
         self.create_subscription(Twist, self.config.cmd_vel_topic, self._on_cmd_vel, COMMAND_QOS)
         self.create_subscription(String, self.config.stages_topic, self._on_plan, LATCHED_QOS)
-        self.create_service(SetBool, self.config.gripper_service, self._on_gripper, qos_profile=SERVICE_QOS)
+        for service, (name, service_type) in interaction_services(self.config.gripper_service).items():
+            self.create_service(service_type, name, partial(self._on_interaction, service), qos_profile=SERVICE_QOS)
         self.create_service(Trigger, self.config.reset_service, self._on_reset, qos_profile=SERVICE_QOS)
         self._integrator = TwistIntegrator(command_timeout_s=self.config.command_timeout_s)
         if self.config.motion_mode == "continuous":
@@ -107,9 +113,11 @@ class SimNode(Node):
         else:
             self._state_pub.publish(String(data=document.to_json()))
 
-    def _on_gripper(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+    def _on_interaction(self, service: str, request: Any, response: Any) -> Any:
+        """A call of interaction service ``service`` (a SetBool's or a Trigger's request/response)."""
         stamp = self._next_stamp()
-        response.success, response.message, document = self.session.gripper(bool(request.data), stamp)
+        data = bool(request.data) if takes_bool(service) else True
+        response.success, response.message, document = self.session.interact(service, data, stamp)
         self._publish(document, stamp)
         return response
 
@@ -185,6 +193,14 @@ class SimNode(Node):
     def on_shutdown(self) -> None:
         """Release the PyBullet client."""
         self.session.world.close()
+
+
+def interaction_services(gripper_service: str) -> dict[str, tuple[str, type]]:
+    """Each interaction service's default name (:data:`SERVICE_ACTIONS`) -> the name it is served at
+    (the gripper's is the ``gripper_service`` parameter) and its type (SetBool or Trigger); the
+    sim serves them, the policy node and the ROS trainer call them."""
+    return {service: (gripper_service if service == topics.GRIPPER_SERVICE else service,
+                      SetBool if takes_bool(service) else Trigger) for service in SERVICE_ACTIONS}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
