@@ -114,6 +114,31 @@ def test_epsilon_greedy() -> None:
     assert (random_actions != greedy).mean() > 0.4
 
 
+
+def test_masked_actions_are_never_taken_nor_bootstrapped() -> None:
+    learner = make_learner()
+    learner.grow_actions(5)
+    learner.allow_actions((0, 1, 2, 4))  # a stage whose head has 5 rows but no use for action 3
+    batch = make_batch(200)
+    q = learner.q_values(batch.features, batch.tokens)
+    q[:, 3] = -np.inf
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(learner.act(batch.features, batch.tokens, 0.0, rng), q.argmax(axis=1))
+    assert set(learner.act(batch.features, batch.tokens, 1.0, rng).tolist()) == {0, 1, 2, 4}
+    with torch.no_grad():  # make action 3 the best next action by far: the target must not use it
+        learner.online.advantage.bias[3] += 1e6
+        learner.target.advantage.bias[3] += 1e6
+        next_features, tokens = torch.from_numpy(batch.next_features), torch.from_numpy(batch.tokens)
+        next_q = learner.online(next_features, tokens)
+        next_q[:, 3] = -torch.inf
+        targets = double_dqn_targets(torch.from_numpy(batch.rewards), torch.from_numpy(batch.discounts),
+                                     next_q, learner.target(next_features, tokens))
+        q_taken = learner.online(torch.from_numpy(batch.features), tokens).gather(
+            1, torch.from_numpy(batch.actions)[:, None]).squeeze(1)
+    torch.testing.assert_close(learner.td_loss(batch), torch.nn.functional.huber_loss(q_taken, targets, delta=1.0))
+    assert learner.td_loss(batch).item() < 1e5  # a bootstrap through action 3 would be ~1e6
+
+
 def test_state_dict_round_trip() -> None:
     learner = make_learner(optimizer="adam")
     learner.update(make_batch())

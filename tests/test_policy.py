@@ -48,6 +48,19 @@ def test_stage_decides_how_many_actions_are_allowed(policy_path: Path) -> None:
     assert from_paraphrase == pytest.approx(from_plan)  # one structure, one model text
 
 
+
+def test_actions_the_plan_does_not_use_are_never_chosen(tmp_path: Path) -> None:
+    policy = Policy.from_checkpoint(save_checkpoint(tmp_path / "model.pt", make_checkpoint(n_actions=8)))
+    fill = parse_instruction("find the cup, take it, go to the sink, and fill the cup with water")
+    assert fill.action_ids == (0, 1, 2, 3, 6, 7) and fill.n_actions == 8  # no place (4), no open (5)
+    with torch.no_grad():
+        policy.network.advantage.bias[[4, 5]] += 1e6  # the head's best rows by far
+    for seed in range(5):
+        action, q_values = policy.act(camera_image(seed), fill)
+        assert len(q_values) == 8 and action in fill.action_ids
+        assert action == max(fill.action_ids, key=lambda a: q_values[a])
+
+
 def test_bad_images_are_clear_errors(policy_path: Path) -> None:
     policy = Policy.from_checkpoint(policy_path)
     bad_images = [camera_image(size=128), camera_image().astype(np.float32), camera_image()[:, :, 0], [[0, 0, 0]]]

@@ -112,6 +112,13 @@ class Plan:
         return len(self.subtasks)
 
     @property
+    def action_ids(self) -> tuple[int, ...]:
+        """The action ids the plan uses (sorted): the motions and what its subtasks need. The rest
+        of its head (ids below :attr:`n_actions` it does not use) is masked: never explored,
+        never chosen, never a bootstrap target."""
+        return tuple(sorted(MOTION_ACTIONS.union(*(s.actions for s in self.subtasks))))
+
+    @property
     def n_actions(self) -> int:
         """How many actions (ids 0..n-1) the plan uses: 1 + the highest id it needs, i.e. the 3
         motions, +1 (pick up) if it picks, +1 (place) if it places: 3, 4, 4, 5 for Table II; a
@@ -121,7 +128,7 @@ class Plan:
         action could only fail the episode, and with it random exploration ends most stage-3
         episodes before the robot reaches the receptacle.
         """
-        return 1 + max(MOTION_ACTIONS.union(*(s.actions for s in self.subtasks)))
+        return 1 + self.action_ids[-1]
 
     @property
     def picks(self) -> frozenset[str]:

@@ -83,7 +83,8 @@ class Policy:
 
     @torch.inference_mode()
     def act_features(self, features: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
-        """Greedy action and Q-values from frozen image features (feature_dim,) for ``plan``."""
+        """Greedy action (among the plan's :attr:`~Plan.action_ids`) and the Q-values of the plan's
+        head from frozen image features (feature_dim,) for ``plan``."""
         _check_plan(plan)
         allowed = plan.n_actions
         if allowed > self.n_actions:
@@ -91,7 +92,8 @@ class Policy:
                              f"it can follow stages of up to {self.n_actions} actions")
         image = torch.from_numpy(np.asarray(features, dtype=np.float32)[None]).to(self.device)
         q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
-        return int(q.argmax()), [float(v) for v in q]
+        ids = list(plan.action_ids)
+        return ids[int(q[ids].argmax())], [float(v) for v in q]
 
     @torch.inference_mode()
     def encode(self, image: np.ndarray) -> np.ndarray:

@@ -29,6 +29,11 @@ class Stage:
     min_episodes: int
 
     @property
+    def action_ids(self) -> tuple[int, ...]:
+        """The actions the stage uses (the rest of its head is masked); the same for every object."""
+        return self.plans[0].action_ids
+
+    @property
     def name(self) -> str:
         """``stage<k>`` with the paper's 1-based numbering."""
         return f"stage{self.index + 1}"

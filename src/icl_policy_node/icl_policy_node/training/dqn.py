@@ -65,6 +65,13 @@ class DQNLearner:
         self.updates = 0
         self.target = make_target(online)
         self.optimizer = make_optimizer(optimizer, online.parameters(), learning_rate)
+        self.allowed = torch.ones(online.n_actions, dtype=torch.bool, device=self.device)
+
+    def allow_actions(self, action_ids: tuple[int, ...]) -> None:
+        """Act, explore and bootstrap only over ``action_ids`` of the head (a stage's own actions)."""
+        allowed = torch.zeros(self.online.n_actions, dtype=torch.bool, device=self.device)
+        allowed[list(action_ids)] = True
+        self.allowed = allowed
 
     def sync_target(self) -> None:
         """Copy the online weights into the target network."""
@@ -83,6 +90,7 @@ class DQNLearner:
         self.online.grow_actions(n_actions)
         self.target = make_target(self.online)
         self.optimizer = make_optimizer(self.optimizer_name, self.online.parameters(), self.learning_rate)
+        self.allow_actions(tuple(range(n_actions)))
 
     def _tensor(self, array: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(array).to(self.device)
@@ -100,8 +108,9 @@ class DQNLearner:
             with torch.no_grad():
                 next_q_online = self.online.q_from_text(next_features, text)
                 next_q_target = self.target(next_features, tokens)
+        next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
-                                     next_q_online.float(), next_q_target.float())
+                                     next_q_online, next_q_target.float())
         chosen = q.float().gather(1, self._tensor(batch.actions).unsqueeze(1)).squeeze(1)
         return F.smooth_l1_loss(chosen, targets)
 
@@ -129,10 +138,12 @@ class DQNLearner:
 
     def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float, rng: np.random.Generator,
             network: nn.Module | None = None) -> np.ndarray:
-        """Epsilon-greedy actions of ``network`` (default: the online one) for N states."""
-        greedy = self.q_values(features, tokens, network).argmax(axis=1)
+        """Epsilon-greedy actions of ``network`` (default: the online one) for N states, over the
+        allowed actions only (:meth:`allow_actions`)."""
+        allowed = self.allowed.cpu().numpy()
+        greedy = np.where(allowed, self.q_values(features, tokens, network), -np.inf).argmax(axis=1)
         explore = rng.random(len(greedy)) < epsilon
-        return np.where(explore, rng.integers(0, self.online.n_actions, size=len(greedy)), greedy)
+        return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)
 
     def state_dict(self) -> dict[str, Any]:
         """Online, target and optimizer state plus the update count (for checkpoints and resume)."""

@@ -194,6 +194,7 @@ class CurriculumTrainer:
     def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
         config, progress, n_envs = self.config, self.progress, self.backend.n_envs
         self.learner.grow_actions(stage.n_actions)
+        self.learner.allow_actions(stage.action_ids)
         replay = ReplayBuffer(config.replay_capacity, self.encoder.feature_dim, config.max_tokens,
                               seed=int(self.rng.integers(2**31)))
         window = SuccessWindow(config.success_window, progress.success_history)

@@ -130,8 +130,9 @@ class ICLKitchenEnv(gymnasium.Env):
         return self._observation(), self._info([])
 
     def action_masks(self) -> np.ndarray:
-        """Which actions of the action space the stage offers (bool, one per action)."""
-        return np.arange(self.action_space.n) < self.n_actions
+        """Which actions of the action space the stage offers (bool, one per action): its plan's
+        :attr:`~icl_instruction_node.core.plan.Plan.action_ids`."""
+        return np.isin(np.arange(self.action_space.n), self.stage_plan.action_ids)
 
     def step(self, action: int | np.integer | np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """One action of the action space."""
