@@ -36,11 +36,13 @@ TOGGLEABLE: tuple[str, ...] = ("stove", "sink", "coffee machine")
 #: Containers filled with water at a running sink.
 FILLABLE: tuple[str, ...] = ("cup", "mug", "pot")
 #: Containers that never run out, and what they pour.
-SOURCES: dict[str, str] = {"kettle": "water", "cereal box": "cereal", "milk carton": "milk"}
+#: What the running sink gives: a filled fillable holds it.
+WATER = "water"
+SOURCES: dict[str, str] = {"kettle": WATER, "cereal box": "cereal", "milk carton": "milk"}
 #: What a pour can come from: the sources and the fillable containers (water).
 POUR_SOURCES: tuple[str, ...] = (*SOURCES, *FILLABLE)
 #: What can be poured.
-SUBSTANCES: tuple[str, ...] = ("water", "cereal", "milk")
+SUBSTANCES: tuple[str, ...] = (WATER, "cereal", "milk")
 #: Where a pour can go: the fillable containers and the bowl.
 POUR_TARGETS: tuple[str, ...] = FILLABLE + ("bowl",)
 #: Objects washed clean at a running sink.
@@ -70,8 +72,8 @@ def pour_substance(source: str) -> str:
     if source in SOURCES:
         return SOURCES[source]
     if source in FILLABLE:
-        return "water"
-    raise ValueError(f"nothing pours from {source!r}; sources: {', '.join((*SOURCES, *FILLABLE))}")
+        return WATER
+    raise ValueError(f"nothing pours from {source!r}; sources: {', '.join(POUR_SOURCES)}")
 
 
 def default_source(substance: str) -> str:

@@ -37,6 +37,7 @@ from icl_instruction_node.core.catalogue import (
     POUR_SOURCES,
     POUR_TARGETS,
     RECEPTACLES,
+    WATER,
     WATER_TAP,
     default_source,
     place_relation,
@@ -446,9 +447,9 @@ def _parse_fill(clause: _Clause, context: _Context) -> Subtask:
         tail = tail[1:]
     if tail[:1] == [WITH_WORD]:
         what, tail = _split_object(tail[1:])
-        if _substance(what) != "water":
+        if _substance(what) != WATER:
             raise InstructionError(f"cannot fill {target!r} with {' '.join(what)!r} {clause.where}; "
-                                   f"the {WATER_TAP} fills with water only")
+                                   f"the {WATER_TAP} fills with {WATER} only")
     _at_the_tap(tail, clause)
     _take_in_hand(target, clause, context, "fill", again=True)
     return Fill(_visited(target, context))

@@ -33,6 +33,7 @@ from icl_instruction_node.core.catalogue import (
     RECEPTACLES,
     TOGGLEABLE,
     WASHABLE,
+    WATER,
     WATER_TAP,
     can_hold,
     default_source,
@@ -368,7 +369,7 @@ class Fill(_AtTheTap):
     actions: ClassVar[frozenset[int]] = frozenset({PICK_UP_ACTION, SWITCH_ON_ACTION, FILL_ACTION})
 
     def verify(self, world: WorldView, state: StateView) -> bool:
-        return state.contents_of(self.object) == "water"
+        return state.contents_of(self.object) == WATER
 
     def surface(self, previous: Subtask | None) -> str:
         return f"fill {_it_or_the(previous, self.object)} with water"

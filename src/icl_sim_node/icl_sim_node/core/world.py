@@ -21,7 +21,7 @@ import numpy as np
 
 from icl_instruction_node.core.catalogue import (
     FILLABLE, OPENABLE, PICKABLE, POUR_SOURCES, POUR_TARGETS, RECEPTACLES, SOURCES, SUBSTANCES, TOGGLEABLE, WASHABLE,
-    WATER_TAP, can_hold, place_relation,
+    WATER, WATER_TAP, can_hold, place_relation,
 )
 
 from icl_sim_node.core.layouts import HEADING_STEPS, LAYOUTS, Cell, Layout, get_layout
@@ -515,7 +515,7 @@ class KitchenWorld:
         failure = failure or self._at_running_sink(state, Action.FILL)
         if failure is not None:
             return state, failure
-        contents = tuple(sorted(state.contents + ((state.held, "water"),)))
+        contents = tuple(sorted(state.contents + ((state.held, WATER),)))
         return replace(state, contents=contents), StepOutcome(Action.FILL, "filled", object=state.held, receptacle=WATER_TAP)
 
     def _pour(self, state: WorldState) -> tuple[WorldState, StepOutcome]:
