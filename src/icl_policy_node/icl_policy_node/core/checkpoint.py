@@ -12,7 +12,6 @@ unless asked otherwise), so a run trained on a GPU resumes on a CPU and the othe
 from __future__ import annotations
 
 import json
-import os
 import re
 import warnings
 from dataclasses import dataclass, field, replace
@@ -21,6 +20,7 @@ from typing import Any
 
 import torch
 
+from icl_common.core.atomic_files import write_atomically
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 
 FORMAT_NAME = "icl-mdqn"
@@ -49,7 +49,6 @@ class Checkpoint:
 def save_checkpoint(path: str | Path, checkpoint: Checkpoint) -> Path:
     """Write ``checkpoint`` to ``path`` atomically (temp file in the same folder, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
@@ -64,15 +63,9 @@ def save_checkpoint(path: str | Path, checkpoint: Checkpoint) -> Path:
         "training_state": checkpoint.training_state,
     }
     payload = on_cpu(payload)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with open(temporary, "wb") as stream:
-            torch.save(payload, stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
+        write_atomically(path, lambda stream: torch.save(payload, stream))
     except OSError as error:
-        temporary.unlink(missing_ok=True)
         raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {error}") from None
     return path
 

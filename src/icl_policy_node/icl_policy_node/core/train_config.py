@@ -78,6 +78,9 @@ class TrainConfig:
     target_tau: float = parameter(0.02, "> 0: Polyak-average the target after every update instead",
                                   low=0.0, high=1.0)
     grad_clip: float = parameter(10.0, "gradient norm clip")
+    rehearsal_fraction: float = parameter(0.0, "share of each minibatch drawn from earlier stages' kept "
+                                               "transitions (0: none; against forgetting)", low=0.0, high=0.9)
+    rehearsal_capacity: int = parameter(20_000, "transitions kept from each finished stage for rehearsal", low=1)
     bf16_updates: bool = parameter(True, "the update's forward passes under bfloat16 autocast (AMX / tensor "
                                          "cores)")
     # exploration and episodes

@@ -98,6 +98,9 @@ class DQNLearner:
     def td_loss(self, batch: Batch) -> torch.Tensor:
         """Huber loss between Q(s, a) and the Double-DQN target (no gradient through the target).
 
+        The target's argmax runs over the batch's ``allowed`` actions per row (rehearsed rows of an
+        earlier stage: that stage's), or the learner's current ones.
+
         s and s' share the instruction, so the online network encodes it once; only Q(s, .) keeps
         an autograd graph (the next-state passes of online and target run without one).
         """
@@ -108,7 +111,8 @@ class DQNLearner:
             with torch.no_grad():
                 next_q_online = self.online.q_from_text(next_features, text)
                 next_q_target = self.target(next_features, tokens)
-        next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
+        allowed = self.allowed if batch.allowed is None else self._tensor(batch.allowed)
+        next_q_online = next_q_online.float().masked_fill(~allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
                                      next_q_online, next_q_target.float())
         chosen = q.float().gather(1, self._tensor(batch.actions).unsqueeze(1)).squeeze(1)

@@ -5,13 +5,18 @@ instruction's token ids, the action, the discounted n-step reward and the discou
 bootstrap term: gamma^k after k steps, or 0 where the episode *terminated* (a time-limit
 truncation is not terminal: its target still bootstraps). :class:`NStepAccumulator` turns each
 environment's 1-step transitions into such n-step ones (n = 1 gives plain DQN transitions).
+:class:`RehearsalMemory` keeps transitions of finished curriculum stages, each with the actions its
+stage allowed, to be replayed beside the current stage's (against forgetting).
 """
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
 
 import numpy as np
+
+from icl_common.core.atomic_files import write_atomically
 
 
 @dataclass(frozen=True)
@@ -24,6 +29,26 @@ class Batch:
     rewards: np.ndarray
     next_features: np.ndarray
     discounts: np.ndarray
+    #: (batch, n_actions) bool: the actions each row may bootstrap through (its stage's); None: the
+    #: learner's current ones for every row
+    allowed: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def with_allowed(self, allowed: np.ndarray) -> "Batch":
+        """This batch with every row allowed the actions of the 1-d mask ``allowed``."""
+        return replace(self, allowed=np.broadcast_to(allowed, (len(self), len(allowed))).copy())
+
+    def rows(self, index: np.ndarray) -> "Batch":
+        """The rows ``index`` of this batch."""
+        return Batch(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[index]
+                        for f in fields(self)})
+
+
+def concatenate(batches: list[Batch]) -> Batch:
+    """One batch of every row of ``batches`` (each with an ``allowed`` mask of the same width)."""
+    return Batch(**{f.name: np.concatenate([getattr(b, f.name) for b in batches]) for f in fields(Batch)})
 
 
 class ReplayBuffer:
@@ -67,9 +92,72 @@ class ReplayBuffer:
         """A uniformly random minibatch (with replacement) of the stored transitions."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        index = self.rng.integers(0, self.size, size=batch_size)
+        return self._rows(self.rng.integers(0, self.size, size=batch_size))
+
+    def latest(self, count: int) -> Batch:
+        """The ``count`` most recently added transitions (all of them if fewer), oldest first."""
+        count = min(count, self.size)
+        return self._rows((self.position - count + np.arange(count)) % self.capacity)
+
+    def _rows(self, index: np.ndarray) -> Batch:
         return Batch(self.features[index], self.tokens[index], self.actions[index], self.rewards[index],
                      self.next_features[index], self.discounts[index])
+
+
+class RehearsalMemory:
+    """Transitions kept from finished stages (:meth:`keep`), sampled beside the current stage's.
+
+    Each kept stage holds its last transitions and the actions it allowed, so that its rows
+    bootstrap only through those (a later stage's new action was never trained in its context).
+    :meth:`sample` draws each row's stage uniformly, then a transition of it. ``save``/``load``
+    carry the memory over a resumed run (the replay buffer itself is not saved).
+    """
+
+    def __init__(self, seed: int = 0) -> None:
+        self.stages: dict[int, tuple[Batch, np.ndarray]] = {}  # 0-based stage -> (its rows, its action mask)
+        self.rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return sum(len(batch) for batch, _ in self.stages.values())
+
+    def keep(self, stage_index: int, replay: ReplayBuffer, allowed: np.ndarray, count: int) -> None:
+        """Keep the last ``count`` transitions of ``replay`` as stage ``stage_index``'s, allowed ``allowed``."""
+        if len(replay) == 0:
+            raise ValueError(f"stage {stage_index + 1} left no transitions to keep")
+        self.stages[stage_index] = (replay.latest(count), np.asarray(allowed, dtype=bool))
+
+    def sample(self, size: int, n_actions: int) -> Batch:
+        """``size`` kept transitions with their stages' masks, padded with False to ``n_actions``."""
+        if not self.stages:
+            raise ValueError("the rehearsal memory is empty")
+        kept = list(self.stages.values())
+        which = self.rng.integers(0, len(kept), size=size)
+        parts = []
+        for position in np.unique(which):
+            batch, allowed = kept[position]
+            mask = np.zeros(n_actions, dtype=bool)
+            mask[:len(allowed)] = allowed
+            rows = batch.rows(self.rng.integers(0, len(batch), size=int((which == position).sum())))
+            parts.append(rows.with_allowed(mask))
+        return concatenate(parts)
+
+    def save(self, path: Path) -> None:
+        """Write the memory to ``path`` (.npz) atomically."""
+        arrays = {}
+        for index, (batch, allowed) in self.stages.items():
+            arrays.update({f"{index}/{f.name}": getattr(batch, f.name) for f in fields(Batch) if f.name != "allowed"})
+            arrays[f"{index}/allowed"] = allowed
+        write_atomically(path, lambda stream: np.savez(stream, **arrays))
+
+    def load(self, path: Path, before_stage: int) -> None:
+        """Read what :meth:`save` wrote, keeping the stages before ``before_stage`` (0-based)."""
+        columns: dict[int, dict[str, np.ndarray]] = {}
+        with np.load(path) as data:
+            for key in data.files:
+                index, name = key.split("/")
+                columns.setdefault(int(index), {})[name] = data[key]
+        self.stages = {index: (Batch(**{k: v for k, v in values.items() if k != "allowed"}), values["allowed"])
+                       for index, values in sorted(columns.items()) if index < before_stage}
 
 
 class NStepAccumulator:

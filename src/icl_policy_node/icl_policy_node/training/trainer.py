@@ -6,8 +6,10 @@ in-process backend (:mod:`icl_policy_node.training.inprocess_backend`) steps ``i
 ROS backend can step a sim node over topics and services behind the same interface.
 
 Stage k starts from stage k-1's weights (the action head grows, trained rows kept), with a
-fresh replay buffer and epsilon restarting (``epsilon_restart``). A stage ends on its budget or
-when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
+fresh replay buffer and epsilon restarting (``epsilon_restart``). With ``rehearsal_fraction`` > 0
+each finished stage keeps its last ``rehearsal_capacity`` transitions, and that share of every
+later minibatch is drawn from them (saved as ``rehearsal.npz`` in the run folder, for resume).
+A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
 one that runs out of budget keeps the weights of its best greedy check. The budget counts every
 episode the agent plays: training episodes and greedy-check episodes. The trainer writes
 ``metrics.csv`` (one row per training episode), ``checks.csv`` (one row per greedy check),
@@ -42,7 +44,7 @@ from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
 from icl_policy_node.core.model import build_q_network
-from icl_policy_node.training.replay_buffer import NStepAccumulator, ReplayBuffer
+from icl_policy_node.training.replay_buffer import Batch, NStepAccumulator, RehearsalMemory, ReplayBuffer, concatenate
 
 LOG = logging.getLogger("icl.train")
 
@@ -151,9 +153,15 @@ class CurriculumTrainer:
                                   bf16=config.bf16_updates)
         self.rng = np.random.default_rng(config.seed)
         self.progress = Progress()
+        self.rehearsal = RehearsalMemory(seed=config.seed)
         self._resumed_after: tuple[int, int] | None = None  # (training, check) episodes at the checkpoint
         self._session_start = time.perf_counter()
         self._wall_at_start = 0.0
+
+    @property
+    def rehearsal_path(self) -> Path:
+        """Where the transitions kept for rehearsal are saved (with ``rehearsal_fraction`` > 0)."""
+        return self.run_dir / "rehearsal.npz"
 
     @property
     def checkpoint_dir(self) -> Path:
@@ -171,6 +179,8 @@ class CurriculumTrainer:
         self.rng.bit_generator.state = json.loads(state["numpy_rng"])
         torch.set_rng_state(state["torch_rng"])
         self._resumed_after = (self.progress.episodes, self.progress.check_episodes)
+        if self.config.rehearsal_fraction > 0 and self.rehearsal_path.is_file():
+            self.rehearsal.load(self.rehearsal_path, before_stage=self.progress.stage_position)
         self._wall_at_start = self.progress.wall_time
 
     def train(self) -> list[dict[str, Any]]:
@@ -250,7 +260,7 @@ class CurriculumTrainer:
             greedy = best[0]
             self.learner.online.load_state_dict(best[1])
             self.learner.sync_target()
-        self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger)
+        self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger, replay)
 
     def _fresh_episodes(self, stage: Stage, first_index: int) -> tuple[NStepAccumulator, list[_Episode]]:
         """New episodes (start indices from ``first_index``) in every environment, dropping those in
@@ -320,9 +330,20 @@ class CurriculumTrainer:
         keeps: the online network, or with ``policy_network = "target"`` the Polyak-averaged target."""
         return self.learner.target if self.config.policy_network == "target" else self.learner.online
 
+    def _minibatch(self, replay: ReplayBuffer) -> Batch:
+        """``batch_size`` transitions: the current stage's, and ``rehearsal_fraction`` of them from
+        the earlier stages' kept ones (each row with the actions its stage allowed)."""
+        size = self.config.batch_size
+        rehearsed = round(self.config.rehearsal_fraction * size) if len(self.rehearsal) else 0
+        batch = replay.sample(size - rehearsed)
+        if not rehearsed:
+            return batch
+        allowed = self.learner.allowed.cpu().numpy()
+        return concatenate([batch.with_allowed(allowed), self.rehearsal.sample(rehearsed, len(allowed))])
+
     def _update(self, replay: ReplayBuffer, stage: Stage) -> float:
         try:
-            loss = self.learner.update(replay.sample(self.config.batch_size))
+            loss = self.learner.update(self._minibatch(replay))
         except NonFiniteLossError as error:
             latest = self.checkpoint_dir / "latest.pt"
             kept = f"last good checkpoint: {latest}" if latest.exists() else "no checkpoint was saved yet"
@@ -351,8 +372,12 @@ class CurriculumTrainer:
         return row
 
     def _end_stage(self, stage: Stage, window: SuccessWindow, greedy: float | None, seconds: float,
-                   logger: MetricsLogger) -> None:
+                   logger: MetricsLogger, replay: ReplayBuffer) -> None:
         progress = self.progress
+        if self.config.rehearsal_fraction > 0 and len(replay):
+            self.rehearsal.keep(stage.index, replay, self.learner.allowed.cpu().numpy(),
+                                self.config.rehearsal_capacity)
+            self.rehearsal.save(self.rehearsal_path)
         result = {"stage": stage.index + 1, "text": stage.plans[0].text, "episodes": progress.stage_played,
                   "train_episodes": progress.stage_episodes, "check_episodes": progress.stage_check_episodes,
                   "train_success_rate": window.rate, "greedy_success_rate": greedy, "env_steps": progress.env_steps,
