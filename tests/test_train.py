@@ -294,3 +294,27 @@ def test_the_reward_is_one_nested_config_and_old_flat_configs_still_load() -> No
         TrainConfig.from_dict({"reward": {"bonus": 1.0}})
     with pytest.raises(ConfigError, match="unknown reward shaping 'sideways'"):
         TrainConfig().replace(**{"reward.shaping": "sideways"})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("early_stop", [False, True])
+def test_checks_stop_early_only_when_they_can_neither_pass_nor_beat_the_best(tmp_path: Path, encoder_file: Path,
+                                                                              early_stop: bool) -> None:
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", objects=("bread",),
+                         stage_episodes=150, min_stage_episodes=10, epsilon_decay_fraction=0.1,
+                         greedy_check_every=5, success_threshold=1.0, check_early_stop=early_stop)
+    (stage,) = start_run(config, show_progress=False).stages
+    (run_dir,) = tmp_path.iterdir()
+    checks = read_metrics(run_dir / "checks.csv")
+    assert stage["check_episodes"] == sum(row["episodes"] for row in checks)
+    stopped = [row for row in checks if row["complete"] == 0]
+    if not early_stop:
+        assert not stopped and all(row["episodes"] == config.success_window for row in checks[:-1])
+        return
+    assert stopped, [row["greedy_success"] for row in checks]
+    best = None
+    for row in checks:
+        if row["complete"] == 0:  # its upper bound could not beat the best before it
+            assert best is not None and row["greedy_success"] <= best and row["episodes"] <= config.success_window
+        best = row["greedy_success"] if best is None else max(best, row["greedy_success"])
+    assert stage["greedy_success_rate"] == best

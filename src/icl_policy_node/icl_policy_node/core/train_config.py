@@ -19,6 +19,8 @@ from icl_sim_node.core.rewards import SHAPED_REWARD, RewardConfig
 from icl_policy_node.core.devices import DEVICES
 
 ENCODERS: tuple[str, ...] = ("sim", "resnet18")
+#: What the sim encoder's pretraining fits: the world's labels of each frame, or the frame itself (label-free).
+PRETRAIN_OBJECTIVES: tuple[str, ...] = ("labels", "autoencoder")
 OPTIMIZERS: tuple[str, ...] = ("rmsprop", "adam")
 POLICY_NETWORKS: tuple[str, ...] = ("online", "target")
 
@@ -55,6 +57,9 @@ class TrainConfig:
                                          "pretrain now)")
     pretrain_frames: int = parameter(1500, "frames to pretrain the sim encoder on", low=1)
     pretrain_epochs: int = parameter(12, "epochs of the sim encoder's pretraining", low=1)
+    pretrain_objective: str = parameter("labels", "what the sim encoder's pretraining fits: labels (the world's "
+                                                  "privileged labels) or autoencoder (the frames alone)",
+                                        choices=PRETRAIN_OBJECTIVES)
     # model
     max_tokens: int = parameter(16, "instruction tokens the model reads (longer ones are cut)", low=1)
     lstm_hidden: int = parameter(64, "hidden size of the instruction LSTM", low=1)
@@ -104,6 +109,8 @@ class TrainConfig:
     greedy_check_every: int = parameter(100, "episodes between greedy checks of the exit rule (after the "
                                              "minimum)", low=1)
     greedy_check_replay: bool = parameter(True, "the checks' transitions go to the replay buffer")
+    check_early_stop: bool = parameter(False, "a greedy check stops once it can neither pass nor beat the "
+                                              "stage's best check (its episodes go to training instead)")
     policy_network: str = parameter("online", "the weights that act, are checked and kept: online, or target "
                                               "(Polyak)", choices=POLICY_NETWORKS)
     # reward (DESIGN.md): the paper's values with positive shaping; `--set reward.shaping=neutral`
@@ -119,6 +126,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check_choice("encoder", self.encoder, ENCODERS)
+        _check_choice("pretrain_objective", self.pretrain_objective, PRETRAIN_OBJECTIVES)
         _check_choice("optimizer", self.optimizer, OPTIMIZERS)
         if not isinstance(self.reward, RewardConfig):
             raise ConfigError(f"reward must be a RewardConfig, got {self.reward!r}")

@@ -17,9 +17,10 @@ from torch.utils.tensorboard import SummaryWriter  # noqa: E402
 EPISODE_FIELDS: tuple[str, ...] = ("episode", "stage", "stage_episode", "object", "return", "length", "success",
                                    "epsilon", "td_loss", "env_steps", "sps", "wall_time", "check_episodes")
 #: Columns of ``checks.csv`` (one row per greedy check: after ``stage_episode`` training episodes of
-#: ``stage``, ``episodes`` greedy episodes with frozen weights, ``env_steps`` of them).
+#: ``stage``, ``episodes`` greedy episodes with frozen weights, ``env_steps`` of them; ``complete`` 0:
+#: stopped early by ``check_early_stop``, and ``greedy_success`` is then its upper bound).
 CHECK_FIELDS: tuple[str, ...] = ("stage", "stage_episode", "episodes", "greedy_success", "env_steps",
-                                 "check_episodes", "wall_time")
+                                 "check_episodes", "wall_time", "complete")
 
 
 def read_metrics(path: str | Path) -> list[dict[str, Any]]:

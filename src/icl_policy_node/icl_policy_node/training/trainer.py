@@ -219,7 +219,7 @@ class CurriculumTrainer:
             while not stage_done(progress.stage_played, stage, greedy, config.success_threshold):
                 if progress.stage_episodes >= next_check:
                     played = progress.stage_played
-                    greedy = self._greedy_success(stage, replay, logger)
+                    greedy = self._greedy_success(stage, replay, logger, best[0] if best else None)
                     bar.update(progress.stage_played - played)
                     if best is None or greedy > best[0]:
                         best = (greedy, copy.deepcopy(self._policy_network().state_dict()))
@@ -295,7 +295,7 @@ class CurriculumTrainer:
         self.progress.env_steps += len(envs)
         return ended
 
-    def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger) -> float:
+    def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger, best: float | None) -> float:
         """Success of the frozen greedy policy over ``success_window`` episodes from training poses.
 
         While training, the weights change every few steps, which breaks loops that the frozen
@@ -303,27 +303,46 @@ class CurriculumTrainer:
         exit is judged on these episodes. With ``greedy_check_replay`` their transitions go to the
         replay buffer, so that the loops they find are trained away. They count toward the stage's
         budget; a check that the budget's rest cannot fit plays only that rest.
+
+        With ``check_early_stop`` a check stops as soon as it can neither pass nor beat ``best``
+        (the stage's best check so far): its episodes in flight are abandoned (and counted as
+        played), and it returns its upper bound, every unplayed episode counted a success (at most
+        ``best``, so it changes neither the exit, the kept weights nor the learning rate).
         """
         replay_or_none = replay if self.config.greedy_check_replay else None
-        progress, n_envs, outcomes = self.progress, self.backend.n_envs, []
+        progress, n_envs = self.progress, self.backend.n_envs
         size = min(self.config.success_window, stage.episode_budget - progress.stage_played)
-        start_steps = progress.env_steps
-        while len(outcomes) < size:
+        start_steps, successes, finished, stopped = progress.env_steps, 0, 0, False
+        while finished < size and not stopped:
             n_step, episodes = self._fresh_episodes(stage, 0)
-            active = list(range(min(n_envs, size - len(outcomes))))
+            active = list(range(min(n_envs, size - finished)))
             while active:
                 ended = self._step_all(episodes, active, 0.0, n_step, replay_or_none)
-                outcomes += [result.success for result in ended.values() if result is not None]
+                outcomes = [result.success for result in ended.values() if result is not None]
+                finished, successes = finished + len(outcomes), successes + sum(outcomes)
                 active = [env for env in active if ended[env] is None]
-        rate = sum(outcomes) / len(outcomes)
-        progress.stage_check_episodes += len(outcomes)
-        progress.check_episodes += len(outcomes)
+                stopped = finished < size and self._check_is_moot(successes + size - finished, size, best)
+                if stopped:
+                    break
+        rate = (successes + size - finished) / size
+        played = finished + (len(active) if stopped else 0)
+        progress.stage_check_episodes += played
+        progress.check_episodes += played
         logger.log_check({"stage": stage.index + 1, "stage_episode": progress.stage_episodes,
-                          "episodes": len(outcomes), "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
-                          "check_episodes": progress.check_episodes, "wall_time": self._wall_time()},
-                         progress.episodes)
-        LOG.info("%s after %d episodes: greedy success %.3f", stage.name, progress.stage_episodes, rate)
+                          "episodes": played, "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
+                          "check_episodes": progress.check_episodes, "wall_time": self._wall_time(),
+                          "complete": int(not stopped)}, progress.episodes)
+        LOG.info("%s after %d episodes: greedy success %s%.3f", stage.name, progress.stage_episodes,
+                 "at most " if stopped else "", rate)
         return rate
+
+    def _check_is_moot(self, most_successes: int, size: int, best: float | None) -> bool:
+        """True if a check that can reach at most ``most_successes`` of ``size`` can neither pass the
+        stage nor beat its ``best`` check (only with ``check_early_stop``)."""
+        if not self.config.check_early_stop or best is None:
+            return False
+        most = most_successes / size
+        return most <= best and most < self.config.success_threshold
 
     def _policy_network(self) -> torch.nn.Module:
         """The weights that act (training episodes, epsilon-greedy, and greedy checks) and that a stage
