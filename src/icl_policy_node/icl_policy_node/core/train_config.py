@@ -83,9 +83,10 @@ class TrainConfig:
     target_tau: float = parameter(0.02, "> 0: Polyak-average the target after every update instead",
                                   low=0.0, high=1.0)
     grad_clip: float = parameter(10.0, "gradient norm clip")
-    rehearsal_fraction: float = parameter(0.0, "share of each minibatch drawn from earlier stages' kept "
-                                               "transitions (0: none; against forgetting)", low=0.0, high=0.9)
-    rehearsal_capacity: int = parameter(20_000, "transitions kept from each finished stage for rehearsal", low=1)
+    rehearsal_fraction: float = parameter(0.0, "share of each minibatch's rows that keep an earlier stage's "
+                                               "Q-values by distillation (0: none; against forgetting)",
+                                          low=0.0, high=0.9)
+    rehearsal_capacity: int = parameter(20_000, "states kept from each finished stage for rehearsal", low=1)
     bf16_updates: bool = parameter(True, "the update's forward passes under bfloat16 autocast (AMX / tensor "
                                          "cores)")
     # exploration and episodes
@@ -120,6 +121,8 @@ class TrainConfig:
     exp_name: str = parameter("icl", "experiment name, part of the run folder's name")
     runs_dir: str = parameter("runs", "where run folders are made")
     checkpoint_every: int = parameter(500, "episodes between checkpoints (and one at each stage end)", low=1)
+    final_eval_episodes: int = parameter(100, "greedy held-out episodes of every stage's text on the final model, "
+                                              "for summary.json (0: none)", low=0)
     torch_threads: int = parameter(1, "intra-op threads of torch", low=1)
     device: str = parameter("auto", "auto (a GPU when torch sees one), cpu, cuda or cuda:N; not part of a run's "
                                     "identity")

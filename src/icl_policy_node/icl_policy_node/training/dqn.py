@@ -18,7 +18,7 @@ from torch.nn import functional as F
 
 from icl_policy_node.core.train_config import OPTIMIZERS
 from icl_policy_node.core.model import MultimodalQNetwork, make_target
-from icl_policy_node.training.replay_buffer import Batch
+from icl_policy_node.training.replay_buffer import Batch, RehearsalBatch
 
 
 class NonFiniteLossError(RuntimeError):
@@ -98,9 +98,6 @@ class DQNLearner:
     def td_loss(self, batch: Batch) -> torch.Tensor:
         """Huber loss between Q(s, a) and the Double-DQN target (no gradient through the target).
 
-        The target's argmax runs over the batch's ``allowed`` actions per row (rehearsed rows of an
-        earlier stage: that stage's), or the learner's current ones.
-
         s and s' share the instruction, so the online network encodes it once; only Q(s, .) keeps
         an autograd graph (the next-state passes of online and target run without one).
         """
@@ -111,16 +108,30 @@ class DQNLearner:
             with torch.no_grad():
                 next_q_online = self.online.q_from_text(next_features, text)
                 next_q_target = self.target(next_features, tokens)
-        allowed = self.allowed if batch.allowed is None else self._tensor(batch.allowed)
-        next_q_online = next_q_online.float().masked_fill(~allowed, -math.inf)
+        next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
                                      next_q_online, next_q_target.float())
         chosen = q.float().gather(1, self._tensor(batch.actions).unsqueeze(1)).squeeze(1)
         return F.smooth_l1_loss(chosen, targets)
 
-    def update(self, batch: Batch) -> float:
-        """One gradient step on ``batch``; returns the loss. A non-finite loss raises, changing nothing."""
+    def distillation_loss(self, rehearsal: RehearsalBatch) -> torch.Tensor:
+        """Huber loss between Q(s, .) and the Q-values an earlier stage's checked weights gave the
+        same (state, instruction), over that stage's actions."""
+        features, tokens = self._tensor(rehearsal.features), self._tensor(rehearsal.tokens)
+        with torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
+            q = self.online(features, tokens)
+        width = rehearsal.q_values.shape[1]
+        allowed = self._tensor(rehearsal.allowed)
+        return F.smooth_l1_loss(q.float()[:, :width][allowed], self._tensor(rehearsal.q_values)[allowed])
+
+    def update(self, batch: Batch, rehearsal: RehearsalBatch | None = None) -> float:
+        """One gradient step on ``batch`` (and, given ``rehearsal``, on keeping an earlier stage's
+        Q-values: the loss is the mean over both parts' rows); returns the loss. A non-finite loss
+        raises, changing nothing."""
         loss = self.td_loss(batch)
+        if rehearsal is not None:
+            rows, kept = len(batch.actions), len(rehearsal.tokens)
+            loss = (rows * loss + kept * self.distillation_loss(rehearsal)) / (rows + kept)
         value = float(loss.item())
         if not math.isfinite(value):
             raise NonFiniteLossError(f"TD loss is {value} at update {self.updates}")

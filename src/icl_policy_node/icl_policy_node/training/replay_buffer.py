@@ -5,13 +5,14 @@ instruction's token ids, the action, the discounted n-step reward and the discou
 bootstrap term: gamma^k after k steps, or 0 where the episode *terminated* (a time-limit
 truncation is not terminal: its target still bootstraps). :class:`NStepAccumulator` turns each
 environment's 1-step transitions into such n-step ones (n = 1 gives plain DQN transitions).
-:class:`RehearsalMemory` keeps transitions of finished curriculum stages, each with the actions its
-stage allowed, to be replayed beside the current stage's (against forgetting).
+:class:`RehearsalMemory` keeps states of finished curriculum stages and the Q-values their
+stage's checked weights gave them, to be kept by later stages (against forgetting).
 """
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, fields, replace
+from typing import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,26 +30,17 @@ class Batch:
     rewards: np.ndarray
     next_features: np.ndarray
     discounts: np.ndarray
-    #: (batch, n_actions) bool: the actions each row may bootstrap through (its stage's); None: the
-    #: learner's current ones for every row
-    allowed: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-    def with_allowed(self, allowed: np.ndarray) -> "Batch":
-        """This batch with every row allowed the actions of the 1-d mask ``allowed``."""
-        return replace(self, allowed=np.broadcast_to(allowed, (len(self), len(allowed))).copy())
-
-    def rows(self, index: np.ndarray) -> "Batch":
-        """The rows ``index`` of this batch."""
-        return Batch(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[index]
-                        for f in fields(self)})
 
 
-def concatenate(batches: list[Batch]) -> Batch:
-    """One batch of every row of ``batches`` (each with an ``allowed`` mask of the same width)."""
-    return Batch(**{f.name: np.concatenate([getattr(b, f.name) for b in batches]) for f in fields(Batch)})
+@dataclass(frozen=True)
+class RehearsalBatch:
+    """Kept (state, instruction) rows of earlier stages and the Q-values that stage's checked
+    weights gave them; ``allowed`` marks, per row, the columns of its stage's actions."""
+
+    features: np.ndarray
+    tokens: np.ndarray
+    q_values: np.ndarray  # (rows, widest kept head), float32; unused columns 0
+    allowed: np.ndarray  # (rows, widest kept head), bool
 
 
 class ReplayBuffer:
@@ -105,59 +97,68 @@ class ReplayBuffer:
 
 
 class RehearsalMemory:
-    """Transitions kept from finished stages (:meth:`keep`), sampled beside the current stage's.
+    """What finished stages leave to be rehearsed: their last transitions' (state, instruction)
+    rows and the Q-values the stage's checked weights gave them (:meth:`keep`).
 
-    Each kept stage holds its last transitions and the actions it allowed, so that its rows
-    bootstrap only through those (a later stage's new action was never trained in its context).
-    :meth:`sample` draws each row's stage uniformly, then a transition of it. ``save``/``load``
-    carry the memory over a resumed run (the replay buffer itself is not saved).
+    Replaying them as TD transitions (bootstrapping through a max over actions that the kept,
+    mostly greedy data never tried) made forgetting worse; so later stages keep those Q-values
+    instead, by distillation (:meth:`DQNLearner.distillation_loss`). :meth:`sample` draws each
+    row's stage uniformly, then a row of it. ``save``/``load`` carry the memory over a resumed run.
     """
 
+    FIELDS = ("features", "tokens", "q_values")
+
     def __init__(self, seed: int = 0) -> None:
-        self.stages: dict[int, tuple[Batch, np.ndarray]] = {}  # 0-based stage -> (its rows, its action mask)
+        self.stages: dict[int, dict[str, np.ndarray]] = {}  # 0-based stage -> FIELDS arrays
         self.rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
-        return sum(len(batch) for batch, _ in self.stages.values())
+        return sum(len(kept["tokens"]) for kept in self.stages.values())
 
-    def keep(self, stage_index: int, replay: ReplayBuffer, allowed: np.ndarray, count: int) -> None:
-        """Keep the last ``count`` transitions of ``replay`` as stage ``stage_index``'s, allowed ``allowed``."""
+    def keep(self, stage_index: int, replay: ReplayBuffer, count: int,
+             q_function: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+        """Keep the states and instructions of the last ``count`` transitions of ``replay`` as stage
+        ``stage_index``'s, with ``q_function(features, tokens)``: its Q-values, NaN where the stage
+        masked an action."""
         if len(replay) == 0:
             raise ValueError(f"stage {stage_index + 1} left no transitions to keep")
-        self.stages[stage_index] = (replay.latest(count), np.asarray(allowed, dtype=bool))
+        rows = replay.latest(count)
+        self.stages[stage_index] = {"features": rows.features, "tokens": rows.tokens,
+                                    "q_values": np.asarray(q_function(rows.features, rows.tokens), np.float32)}
 
-    def sample(self, size: int, n_actions: int) -> Batch:
-        """``size`` kept transitions with their stages' masks, padded with False to ``n_actions``."""
+    def sample(self, size: int) -> RehearsalBatch:
+        """``size`` kept rows, their Q-values padded to the widest kept head; ``allowed`` is False
+        (and the Q-value 0) where the row's stage had no such action or masked it."""
         if not self.stages:
             raise ValueError("the rehearsal memory is empty")
         kept = list(self.stages.values())
+        width = max(stage["q_values"].shape[1] for stage in kept)
         which = self.rng.integers(0, len(kept), size=size)
-        parts = []
+        features, tokens, q_values, allowed = [], [], [], []
         for position in np.unique(which):
-            batch, allowed = kept[position]
-            mask = np.zeros(n_actions, dtype=bool)
-            mask[:len(allowed)] = allowed
-            rows = batch.rows(self.rng.integers(0, len(batch), size=int((which == position).sum())))
-            parts.append(rows.with_allowed(mask))
-        return concatenate(parts)
+            stage = kept[position]
+            index = self.rng.integers(0, len(stage["tokens"]), size=int((which == position).sum()))
+            padded = np.pad(stage["q_values"][index], ((0, 0), (0, width - stage["q_values"].shape[1])),
+                            constant_values=np.nan)
+            features.append(stage["features"][index])
+            tokens.append(stage["tokens"][index])
+            q_values.append(np.nan_to_num(padded, nan=0.0))
+            allowed.append(~np.isnan(padded))
+        return RehearsalBatch(*(np.concatenate(parts) for parts in (features, tokens, q_values, allowed)))
 
     def save(self, path: Path) -> None:
         """Write the memory to ``path`` (.npz) atomically."""
-        arrays = {}
-        for index, (batch, allowed) in self.stages.items():
-            arrays.update({f"{index}/{f.name}": getattr(batch, f.name) for f in fields(Batch) if f.name != "allowed"})
-            arrays[f"{index}/allowed"] = allowed
+        arrays = {f"{index}/{name}": array for index, kept in self.stages.items() for name, array in kept.items()}
         write_atomically(path, lambda stream: np.savez(stream, **arrays))
 
     def load(self, path: Path, before_stage: int) -> None:
         """Read what :meth:`save` wrote, keeping the stages before ``before_stage`` (0-based)."""
-        columns: dict[int, dict[str, np.ndarray]] = {}
+        stages: dict[int, dict[str, np.ndarray]] = {}
         with np.load(path) as data:
             for key in data.files:
                 index, name = key.split("/")
-                columns.setdefault(int(index), {})[name] = data[key]
-        self.stages = {index: (Batch(**{k: v for k, v in values.items() if k != "allowed"}), values["allowed"])
-                       for index, values in sorted(columns.items()) if index < before_stage}
+                stages.setdefault(int(index), {})[name] = data[key]
+        self.stages = {index: kept for index, kept in sorted(stages.items()) if index < before_stage}
 
 
 class NStepAccumulator:

@@ -7,8 +7,9 @@ ROS backend can step a sim node over topics and services behind the same interfa
 
 Stage k starts from stage k-1's weights (the action head grows, trained rows kept), with a
 fresh replay buffer and epsilon restarting (``epsilon_restart``). With ``rehearsal_fraction`` > 0
-each finished stage keeps its last ``rehearsal_capacity`` transitions, and that share of every
-later minibatch is drawn from them (saved as ``rehearsal.npz`` in the run folder, for resume).
+each finished stage keeps the states of its last ``rehearsal_capacity`` transitions and the
+Q-values its checked weights gave them; that share of every later minibatch's rows keeps those
+Q-values by distillation (saved as ``rehearsal.npz`` in the run folder, for resume).
 A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
 one that runs out of budget keeps the weights of its best greedy check. The budget counts every
 episode the agent plays: training episodes and greedy-check episodes. The trainer writes
@@ -44,7 +45,7 @@ from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
 from icl_policy_node.core.model import build_q_network
-from icl_policy_node.training.replay_buffer import Batch, NStepAccumulator, RehearsalMemory, ReplayBuffer, concatenate
+from icl_policy_node.training.replay_buffer import NStepAccumulator, RehearsalMemory, ReplayBuffer
 
 LOG = logging.getLogger("icl.train")
 
@@ -349,20 +350,14 @@ class CurriculumTrainer:
         keeps: the online network, or with ``policy_network = "target"`` the Polyak-averaged target."""
         return self.learner.target if self.config.policy_network == "target" else self.learner.online
 
-    def _minibatch(self, replay: ReplayBuffer) -> Batch:
-        """``batch_size`` transitions: the current stage's, and ``rehearsal_fraction`` of them from
-        the earlier stages' kept ones (each row with the actions its stage allowed)."""
+    def _update(self, replay: ReplayBuffer, stage: Stage) -> float:
+        """One update on ``batch_size`` rows: TD transitions of the stage, and (``rehearsal_fraction``
+        of the rows, once an earlier stage is kept) kept rows whose Q-values are distilled."""
         size = self.config.batch_size
         rehearsed = round(self.config.rehearsal_fraction * size) if len(self.rehearsal) else 0
-        batch = replay.sample(size - rehearsed)
-        if not rehearsed:
-            return batch
-        allowed = self.learner.allowed.cpu().numpy()
-        return concatenate([batch.with_allowed(allowed), self.rehearsal.sample(rehearsed, len(allowed))])
-
-    def _update(self, replay: ReplayBuffer, stage: Stage) -> float:
         try:
-            loss = self.learner.update(self._minibatch(replay))
+            loss = self.learner.update(replay.sample(size - rehearsed),
+                                       self.rehearsal.sample(rehearsed) if rehearsed else None)
         except NonFiniteLossError as error:
             latest = self.checkpoint_dir / "latest.pt"
             kept = f"last good checkpoint: {latest}" if latest.exists() else "no checkpoint was saved yet"
@@ -394,8 +389,7 @@ class CurriculumTrainer:
                    logger: MetricsLogger, replay: ReplayBuffer) -> None:
         progress = self.progress
         if self.config.rehearsal_fraction > 0 and len(replay):
-            self.rehearsal.keep(stage.index, replay, self.learner.allowed.cpu().numpy(),
-                                self.config.rehearsal_capacity)
+            self.rehearsal.keep(stage.index, replay, self.config.rehearsal_capacity, self._checked_q_values)
             self.rehearsal.save(self.rehearsal_path)
         result = {"stage": stage.index + 1, "text": stage.plans[0].text, "episodes": progress.stage_played,
                   "train_episodes": progress.stage_episodes, "check_episodes": progress.stage_check_episodes,
@@ -414,6 +408,13 @@ class CurriculumTrainer:
         self._save("latest.pt", stage.index)
         if progress.stage_position == len(self.stages):
             self._save("model.pt", stage.index)
+
+    def _checked_q_values(self, features: np.ndarray, tokens: np.ndarray) -> np.ndarray:
+        """Q-values of the stage's kept weights, NaN where the stage masks an action."""
+        q = np.concatenate([self.learner.q_values(features[i:i + 4096], tokens[i:i + 4096])
+                            for i in range(0, len(tokens), 4096)])
+        q[:, ~self.learner.allowed.cpu().numpy()] = np.nan
+        return q
 
     def _wall_time(self) -> float:
         return self._wall_at_start + time.perf_counter() - self._session_start
