@@ -54,7 +54,7 @@ def test_an_oracle_policy_has_success_and_spl_one(checkpoint_path: Path, monkeyp
         backends.append(backend)
         return backend
 
-    def oracle_action(self: Policy, features: object, plan: object) -> tuple[int, list[float]]:
+    def oracle_action(self: Policy, features: object, plan: object, guard: object = None) -> tuple[int, list[float]]:
         return backends[0].episodes[0].oracle_actions()[0], []
 
     monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))

@@ -78,13 +78,8 @@ def test_heldout_pairs_of_the_config_form_their_split(checkpoint_path: Path, mon
 
 
 def test_training_split_reads_the_configs_layouts_and_heldout_pairs() -> None:
-    class Config:
-        layout = "kitchen"
-
-        def to_dict(self) -> dict[str, object]:
-            return {"layout": "kitchen", "layouts": "gen:0-2,kitchen", "heldout_pairs": ["apple:sink", "pot:stove"]}
-
-    layouts, pairs = evaluate_module.training_split(Config())  # type: ignore[arg-type]
+    config = CONFIG.replace(layouts="gen:0-2,kitchen", heldout_pairs="apple:sink,pot:stove")
+    layouts, pairs = evaluate_module.training_split(config)
     assert layouts == ("gen:0", "gen:1", "gen:2", "kitchen")
     assert pairs == (("apple", "sink"), ("pot", "stove"))
     assert evaluate_module.training_split(CONFIG) == (("tiny",), ())
@@ -98,7 +93,7 @@ def test_an_oracle_policy_succeeds_in_every_cell(checkpoint_path: Path, monkeypa
         backends.append(original(cls, *args, **kwargs))
         return backends[-1]
 
-    def oracle_action(self: Policy, features: object, plan: object) -> tuple[int, list[float]]:
+    def oracle_action(self: Policy, features: object, plan: object, guard: object = None) -> tuple[int, list[float]]:
         return backends[-1].episodes[0].oracle_actions()[0], []
 
     monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))

@@ -25,6 +25,8 @@ BAD_TYPES = [
      "'error_topic' to '[1, 2]' of type 'INTEGER_ARRAY', expecting type 'STRING'"),
     ("policy_node", "max_steps:=abc", "'max_steps' to 'abc' of type 'STRING', expecting type 'INTEGER'"),
     ("policy_node", "stage:=1.5", "'stage' to '1.5' of type 'DOUBLE', expecting type 'INTEGER'"),
+    ("policy_node", "loop_guard:=sometimes", "'loop_guard' to 'sometimes' of type 'STRING', expecting type 'BOOL'"),
+    ("trainer", "rehearsal_fraction:=some", "'rehearsal_fraction' to 'some' of type 'STRING', expecting type 'DOUBLE'"),
     ("trainer", "stage_episodes:=abc", "'stage_episodes' to 'abc' of type 'STRING', expecting type 'INTEGER'"),
     ("trainer", "objects:=5", "'objects' to '5' of type 'INTEGER', expecting type 'STRING_ARRAY'"),
 ]

@@ -49,6 +49,13 @@ def test_a_run_writes_config_metrics_curves_and_checkpoints(tmp_path: Path, enco
     assert len(reports) == len(rows)
     assert {"stage", "episode", "success_rate", "epsilon", "sps"} <= set(reports[-1])
     json.dumps(reports)
+    summary = json.loads((result.run_dir / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(result.summary()))
+    assert [row["stage"] for row in summary["final_model_by_stage"]] == [1, 2]  # every stage on the final model
+    plan = parse_instruction(config.instruction)
+    assert [row["stage_text"] for row in summary["final_model_by_stage"]] == [plan.stage(k).model_text
+                                                                             for k in range(plan.n_stages)]
+    assert all(row["episodes"] == 3 and 0.0 <= row["success_rate"] <= 1.0 for row in summary["final_model_by_stage"])
     assert reports[0]["epsilon"] == pytest.approx(0.9) and reports[-1]["stage"] == 2
     first_of_stage2 = next(r for r in reports if r["stage"] == 2)
     assert first_of_stage2["epsilon"] == pytest.approx(config.epsilon_restart)
@@ -83,13 +90,13 @@ def test_stages_follow_the_instruction() -> None:
 def test_epsilon_decays_linearly_then_stays() -> None:
     config = TrainConfig(epsilon_start=0.9, epsilon_restart=0.5, epsilon_end=0.1, epsilon_decay_fraction=0.5,
                          stage_episodes=100)
-    stage = Stage(0, ("bread",), (), 3, 100, 10)
+    stage = Stage(0, (), 3, 100, 10)
     assert [round(epsilon_at(e, stage, config, True), 3) for e in (0, 25, 50, 80)] == [0.9, 0.5, 0.1, 0.1]
     assert [round(epsilon_at(e, stage, config, False), 3) for e in (0, 25, 50)] == [0.5, 0.3, 0.1]
 
 
 def test_a_stage_ends_on_its_budget_or_on_greedy_success() -> None:
-    stage = Stage(0, ("bread",), (), 3, episode_budget=50, min_episodes=20)
+    stage = Stage(0, (), 3, episode_budget=50, min_episodes=20)
     assert not stage_done(19, stage, 1.0, 0.9)  # good, but not yet the minimum
     assert stage_done(20, stage, 0.95, 0.9)
     assert not stage_done(30, stage, 0.8, 0.9) and not stage_done(30, stage, None, 0.9)
@@ -175,6 +182,8 @@ def test_config_rejects_bad_values() -> None:
         TrainConfig(epsilon_start=1.5)
     with pytest.raises(ConfigError, match="unknown config keys \\['colour'\\]"):
         TrainConfig.from_dict({"colour": "red"})
+    with pytest.raises(ConfigError, match="final_eval_episodes"):
+        TrainConfig(final_eval_episodes=-1)
 
 
 @pytest.mark.slow

@@ -18,4 +18,5 @@
     device: auto       # auto | cpu | cuda | cuda:N
     mode: sim          # sim: paired with /sim/state, stops at success/failure; camera: frames alone (a real robot)
     min_action_period: 1.0
+    loop_guard: false  # true: no repeated action on a view seen before while an untried one is left
     camera_qos: auto   # auto | sensor_data | reliable | latched

@@ -25,6 +25,9 @@
     objects: [bowl, bread, vase]
     curriculum: true
     layout: kitchen
+    layouts: ""                  # "" = just layout; e.g. gen:0-63 (training seeds only)
+    instructions: ""             # "" = instruction; templates | paper | FILE
+    heldout_pairs: ""            # object:receptacle,...; "" with templates = the default held-out pairs
     image_size: 128
     holdout_fraction: 0.2
     seed: 1
@@ -32,6 +35,7 @@
     encoder_weights: ""
     pretrain_frames: 1500
     pretrain_epochs: 12
+    pretrain_objective: labels   # labels | contrastive (label-free)
     max_tokens: 16
     lstm_hidden: 64
     hidden_sizes: [640, 512, 256]
@@ -48,6 +52,8 @@
     target_sync_updates: 250
     target_tau: 0.02
     grad_clip: 10.0
+    rehearsal_fraction: 0.0      # > 0: that share of each minibatch keeps earlier stages' Q-values
+    rehearsal_capacity: 20000
     bf16_updates: true
     epsilon_start: 0.9
     epsilon_restart: 0.5
@@ -61,6 +67,7 @@
     success_window: 100
     greedy_check_every: 100
     greedy_check_replay: true
+    check_early_stop: false
     policy_network: online
     reward:
       step_penalty: -0.05
@@ -70,5 +77,6 @@
     exp_name: icl
     runs_dir: runs
     checkpoint_every: 500
+    final_eval_episodes: 100
     torch_threads: 1
     device: auto

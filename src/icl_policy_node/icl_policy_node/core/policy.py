@@ -26,6 +26,7 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to_tensor
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.model import build_q_network
 
 #: How many plan texts' LSTM features a policy keeps (plans arrive from anyone on the domain).
@@ -82,9 +83,10 @@ class Policy:
         return cached
 
     @torch.inference_mode()
-    def act_features(self, features: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
-        """Greedy action (among the plan's :attr:`~Plan.action_ids`) and the Q-values of the plan's
-        head from frozen image features (feature_dim,) for ``plan``."""
+    def act_features(self, features: np.ndarray, plan: Plan, guard: LoopGuard | None = None) -> tuple[int, list[float]]:
+        """Greedy action (among the plan's :attr:`~Plan.action_ids`; with a ``guard``, its choice on
+        these features) and the Q-values of the plan's head from frozen image features
+        (feature_dim,) for ``plan``."""
         _check_plan(plan)
         allowed = plan.n_actions
         if allowed > self.n_actions:
@@ -92,8 +94,10 @@ class Policy:
                              f"it can follow stages of up to {self.n_actions} actions")
         image = torch.from_numpy(np.asarray(features, dtype=np.float32)[None]).to(self.device)
         q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
-        ids = list(plan.action_ids)
-        return ids[int(q[ids].argmax())], [float(v) for v in q]
+        ids, values = list(plan.action_ids), [float(v) for v in q]
+        if guard is not None:
+            return guard.choose(features, values, ids), values
+        return ids[int(q[ids].argmax())], values
 
     @torch.inference_mode()
     def encode(self, image: np.ndarray) -> np.ndarray:
@@ -106,10 +110,11 @@ class Policy:
                              f"got shape {shape} dtype {dtype}")
         return self.encoder.network(images_to_tensor(image[None]).to(self.device))[0].cpu().numpy()
 
-    def act(self, image: np.ndarray, plan: Plan) -> tuple[int, list[float]]:
-        """Greedy action and Q-values for an RGB camera image (H x W x 3 uint8, the training size)."""
+    def act(self, image: np.ndarray, plan: Plan, guard: LoopGuard | None = None) -> tuple[int, list[float]]:
+        """Greedy action (or the ``guard``'s choice) and Q-values for an RGB camera image (H x W x 3
+        uint8, the training size)."""
         _check_plan(plan)
-        return self.act_features(self.encode(image), plan)
+        return self.act_features(self.encode(image), plan, guard)
 
 
 def _check_plan(plan: object) -> None:

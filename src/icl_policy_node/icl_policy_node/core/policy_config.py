@@ -52,6 +52,9 @@ class PolicyNodeConfig:
     min_action_period: float = parameter(
         1.0, "camera mode: at least this many seconds between two actions (1.0 = one primitive: the Twists "
         "are the velocities of a 1 s primitive); sim mode paces by the sim's answers", low=0.0, high=3600.0)
+    loop_guard: bool = parameter(
+        False, "act through the loop guard: on a view seen before in the episode, take the best action not yet "
+        "tried there (a recovery from the loops of a memoryless greedy policy; docs/learning.md)")
     camera_qos: str = parameter(
         "auto", "QoS of the camera subscription: auto (follow what the publishers offer: latched from the "
         "sim, best-effort from a camera driver or ros2 bag play), sensor_data (best-effort, volatile), "

@@ -14,13 +14,14 @@ from typing import Any
 
 from icl_common.core.parameters import check_bounds, parameter, replaced
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION
+from icl_sim_node.core.layouts import GEN_HELDOUT_SEEDS, GEN_PREFIX, GEN_TRAIN_SEEDS, parse_layouts
 from icl_sim_node.core.rewards import SHAPED_REWARD, RewardConfig
 
 from icl_policy_node.core.devices import DEVICES
 
 ENCODERS: tuple[str, ...] = ("sim", "resnet18")
 #: What the sim encoder's pretraining fits: the world's labels of each frame, or the frame itself (label-free).
-PRETRAIN_OBJECTIVES: tuple[str, ...] = ("labels", "autoencoder")
+PRETRAIN_OBJECTIVES: tuple[str, ...] = ("labels", "contrastive")
 OPTIMIZERS: tuple[str, ...] = ("rmsprop", "adam")
 POLICY_NETWORKS: tuple[str, ...] = ("online", "target")
 
@@ -46,8 +47,15 @@ class TrainConfig:
     instruction: str = parameter(PAPER_INSTRUCTION, "the instruction to train (its plan's stages are the curriculum)")
     objects: tuple[str, ...] = parameter(("bowl", "bread", "vase"), "the objects the episodes draw from (empty: "
                                                                     "only the instruction's object)")
+    instructions: str = parameter("", "'' = train the instruction above; else the instruction set the episodes "
+                                      "draw from: templates, paper or a file, one instruction a line (objects is "
+                                      "then unused)")
+    heldout_pairs: str = parameter("", "object:receptacle pairs kept out of training, comma-separated ('' with "
+                                       "instructions=templates: the default held-out pairs)")
     curriculum: bool = parameter(True, "false: train the final stage from scratch with the same budget")
     layout: str = parameter("kitchen", "the kitchen layout of the training worlds")
+    layouts: str = parameter("", "the training layouts the episodes draw from, e.g. gen:0-63 ('' = just layout; "
+                                 "held-out generated seeds are refused)")
     image_size: int = parameter(128, "side of the square camera frame, pixels", low=1)
     holdout_fraction: float = parameter(0.2, "share of the free start poses kept for evaluation", low=0.0, high=1.0)
     seed: int = parameter(1, "seed of the run (start poses, exploration, network initialisation)")
@@ -58,7 +66,7 @@ class TrainConfig:
     pretrain_frames: int = parameter(1500, "frames to pretrain the sim encoder on", low=1)
     pretrain_epochs: int = parameter(12, "epochs of the sim encoder's pretraining", low=1)
     pretrain_objective: str = parameter("labels", "what the sim encoder's pretraining fits: labels (the world's "
-                                                  "privileged labels) or autoencoder (the frames alone)",
+                                                  "privileged labels) or contrastive (the frames alone)",
                                         choices=PRETRAIN_OBJECTIVES)
     # model
     max_tokens: int = parameter(16, "instruction tokens the model reads (longer ones are cut)", low=1)
@@ -136,6 +144,7 @@ class TrainConfig:
         _check_choice("device", self.device.partition(":")[0], DEVICES)
         _check_choice("policy_network", self.policy_network, POLICY_NETWORKS)
         check_bounds(self, ConfigError)
+        _check_training_layouts(self.layouts)
         if self.encoder == "resnet18" and self.image_size < 32:
             raise ConfigError(f"resnet18 needs image_size >= 32, got {self.image_size}")
 
@@ -186,6 +195,24 @@ class TrainConfig:
         flat = {f.name: getattr(defaults, f.name) for f in dataclasses.fields(cls) if f.name != "reward"}
         flat.update({f"reward.{f.name}": getattr(defaults.reward, f.name) for f in dataclasses.fields(RewardConfig)})
         return flat
+
+
+def _check_training_layouts(spec: str) -> None:
+    """A :class:`ConfigError` for a bad ``layouts`` list or one that names held-out generated kitchens."""
+    if not spec:
+        return
+    try:
+        names = parse_layouts(spec)
+    except ValueError as error:
+        raise ConfigError(f"layouts: {error}") from None
+    heldout = [name for name in names if name.startswith(GEN_PREFIX)
+               and int(name.removeprefix(GEN_PREFIX)) in GEN_HELDOUT_SEEDS]
+    if heldout:
+        shown = ", ".join(heldout[:3]) + (f" and {len(heldout) - 3} more" if len(heldout) > 3 else "")
+        verb = "is" if len(heldout) == 1 else "are"
+        raise ConfigError(f"layouts: {shown} {verb} held out (generated seeds {GEN_HELDOUT_SEEDS.start}-"
+                          f"{GEN_HELDOUT_SEEDS.stop - 1} are for evaluation only); train on seeds "
+                          f"{GEN_TRAIN_SEEDS.start}-{GEN_TRAIN_SEEDS.stop - 1}")
 
 
 def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:

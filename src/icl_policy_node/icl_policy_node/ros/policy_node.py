@@ -50,6 +50,7 @@ from icl_common.ros.nodes import (COMMAND_QOS, LATCHED_QOS, MatchingSubscription
 from icl_policy_node.core.policy_config import PolicyNodeConfig
 from icl_policy_node.core.policy_episode import EpisodeTracker, FramePacer
 from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.policy import Policy
 from icl_policy_node.core.policy_loader import CheckpointWatcher
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
@@ -72,6 +73,8 @@ class PolicyNode(Node):
         self.config = declare_config(self, PolicyNodeConfig, on_change=self._on_config)
         torch.set_num_threads(self.config.torch_threads)
         self.tracker = EpisodeTracker(self.config.max_steps, self.config.stage, verified=self.config.mode == "sim")
+        self._guard = LoopGuard() if self.config.loop_guard else None
+        self._guard_episode = -1  # the tracker episode the guard's memory belongs to
         self._pacer: FramePacer[np.ndarray] = FramePacer(self.config.min_action_period)
         self._pace_timer: Any = None
         resolve_device(self.config.device)  # a missing GPU is a clear error at start, not at the first load
@@ -200,6 +203,7 @@ class PolicyNode(Node):
             return
         try:
             action, q_values = self._decide(policy, frame)
+            action = self._guarded(frame, action, q_values)
             command = command_for_action(action)
         except ValueError as error:  # a model of another camera size, a stage it was not trained for
             self.get_logger().error(f"the policy cannot act: {error}; waiting for another checkpoint or plan",
@@ -223,6 +227,15 @@ class PolicyNode(Node):
                 and early[2] == plan):
             return early[3]
         return policy.act(frame, plan)
+
+    def _guarded(self, frame: np.ndarray, action: int, q_values: list[float]) -> int:
+        """With ``loop_guard``, the guard's choice on ``frame`` (its memory is the episode's), else ``action``."""
+        if self._guard is None:
+            return action
+        if self._guard_episode != self.tracker.episodes:
+            self._guard.reset()
+            self._guard_episode = self.tracker.episodes
+        return self._guard.choose(frame, q_values, self.tracker.stage_plan.action_ids)
 
     def _frame_to_act_on(self) -> np.ndarray | None:
         """Sim mode: the frame of the current pair. Camera mode: the newest frame since the last
@@ -296,6 +309,7 @@ class PolicyNode(Node):
             "checkpoint_loads": self.watcher.loads,
             "mode": self.config.mode,
             "verified": self.tracker.verified,
+            "loop_guard_overrides": self._guard.overrides if self._guard is not None else None,
         }
         self.status_pub.publish(String(data=json.dumps(status)))
 

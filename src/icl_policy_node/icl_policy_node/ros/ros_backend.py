@@ -234,10 +234,14 @@ class RosBackend:
             if self.stop.wait(self.config.retry_period):
                 raise BackendStopped("stop requested")
 
-    def reset(self, env: int, plan: Plan, seed: int) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start ``plan`` on the sim (``env`` must be 0; the start pose is the sim's business)."""
+    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start ``plan`` on the sim (``env`` must be 0; the start pose is the sim's business; the
+        layout is the sim's own, so a run with several training layouts is refused)."""
         if env != 0:
             raise ValueError(f"the ros backend has one environment (0), got env {env}")
+        if layout is not None:
+            raise ValueError(f"the ros backend drives one sim, in the sim's own layout; it cannot move an episode "
+                             f"to layout {layout!r} (train several layouts with backend=inprocess)")
         self._plan = plan
         self._wait(lambda: self._state is not None, self.config.answer_timeout)  # the sim's latched state
         pair = self._start_episode(plan)

@@ -33,6 +33,7 @@ from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.core.encoders import EncoderError, FrozenEncoder
 from icl_policy_node.ros.ros_backend import BackendStopped, RosBackend, RosBackendConfig
+from icl_policy_node.training.curriculum import training_layouts
 from icl_policy_node.training.training_run import ResumeError, start_run
 from icl_policy_node.training.trainer import EnvBackend, TrainingError
 
@@ -148,6 +149,9 @@ class TrainerNode(Node):
         """The training thread: one session, then ask the main loop to end."""
         try:
             config = self.train_config.replace(instruction=self._instruction())
+            if self.config.backend == "ros" and len(training_layouts(config)) > 1:
+                raise ConfigError(f"the ros backend trains in the one layout of its sim node; layouts "
+                                  f"{config.layouts!r} names {len(training_layouts(config))} (use backend inprocess)")
             factory = {"backend_factory": self._ros_backend} if self.config.backend == "ros" else {}
             result = start_run(config, self._publish_progress, show_progress=False,
                                run_dir=Path(self.config.run_dir) if self.config.run_dir else None, **factory)

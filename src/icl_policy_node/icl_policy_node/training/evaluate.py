@@ -29,16 +29,16 @@ from typing import Any, Callable, Iterable, NamedTuple, Sequence
 import torch
 
 from icl_common.core.atomic_files import write_text_atomically
-from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES
 from icl_instruction_node.core.plan import InstructionError, Plan
-from icl_instruction_node.core.templates import Pair, load_instructions, pair_name, pair_of, parse_pairs
+from icl_instruction_node.core.templates import Pair, load_instructions, pair_name, pair_of
 from icl_sim_node.core.episode import START_SETS
 from icl_sim_node.core.layouts import get_layout, parse_layouts
 
 from icl_policy_node.training.inprocess_backend import InProcessBackend
 from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.core.train_config import TrainConfig
-from icl_policy_node.training.curriculum import resolve_objects
+from icl_policy_node.training.curriculum import heldout_pairs, resolve_objects, training_layouts
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.policy import Policy
 from icl_policy_node.training.stats import spl_term, wilson_interval
 
@@ -71,6 +71,7 @@ class EvaluationReport:
     mean_length: float
     mean_oracle_length: float  # the oracle's shortest action count from the start states
     per_object: dict[str, dict[str, float]]
+    loop_guard: bool = False  # the policy acted through a LoopGuard (not plain greedy)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -78,7 +79,8 @@ class EvaluationReport:
 
     def table(self) -> str:
         """A plain-text table of the overall and per-object numbers."""
-        lines = [f"{self.checkpoint} | layout {self.layout} | {self.poses} poses",
+        lines = [f"{self.checkpoint} | layout {self.layout} | {self.poses} poses"
+                 + (" | loop guard" if self.loop_guard else ""),
                  f"stage {self.stage}: {self.stage_text}",
                  f"{'object':<12}{'episodes':>9}{'success':>9}{'SPL':>7}"]
         for name, row in self.per_object.items():
@@ -128,6 +130,7 @@ class GridReport:
     instructions: tuple[str, ...]
     episodes: tuple[GridEpisode, ...]
     skipped: tuple[SkippedCell, ...]
+    loop_guard: bool = False  # the policy acted through a LoopGuard (not plain greedy)
 
     def summary(self) -> dict[str, Any]:
         """Rows ``{episodes, successes, success_rate, success_ci (95 % Wilson), spl, mean_length}``:
@@ -152,7 +155,7 @@ class GridReport:
         summary = self.summary()
         header = (f"{self.checkpoint} | stage {self.stage} | {self.poses} poses | {len(self.layouts)} layouts x "
                   f"{self.episodes_per_layout} episodes | {len(self.instructions)} instructions | "
-                  f"{len(self.skipped)} cells skipped")
+                  f"{len(self.skipped)} cells skipped" + (" | loop guard" if self.loop_guard else ""))
         sections = [_table("split", {"all": summary["overall"], **summary["per_split"]})]
         sections += [_table(title, summary[f"per_{title}"]) for title in ("layout", "object", "receptacle")]
         return "\n\n".join([header, *sections])
@@ -187,14 +190,16 @@ def _table(title: str, rows: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def play_episode(policy: Policy, backend: InProcessBackend, plan: Plan, seed: int, limit: int) -> EpisodeResult:
-    """One greedy episode of ``plan`` in the backend's environment 0, from a start drawn with ``seed``,
-    cut off after ``limit`` actions: the one episode loop of :func:`evaluate` and :func:`evaluate_grid`."""
+def play_episode(policy: Policy, backend: InProcessBackend, plan: Plan, seed: int, limit: int,
+                 loop_guard: bool = False) -> EpisodeResult:
+    """One greedy episode of ``plan`` (with ``loop_guard``, through a fresh :class:`LoopGuard`) in the
+    backend's environment 0, from a start drawn with ``seed``, cut off after ``limit`` actions: the
+    one episode loop of :func:`evaluate` and :func:`evaluate_grid`."""
     features, start = backend.reset(0, plan, seed)
     optimal = start["shortest_path_length"]
-    success, length = False, 0
+    success, length, guard = False, 0, LoopGuard() if loop_guard else None
     while length < limit:
-        action, _ = policy.act_features(features, plan)
+        action, _ = policy.act_features(features, plan, guard)
         result = backend.step(0, action)
         features, length = result.features, length + 1
         if result.terminated:
@@ -221,8 +226,9 @@ def _training_objects(policy: Policy, config: TrainConfig) -> tuple[str, ...]:
 
 def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, layout: str | None = None,
              poses: str = "heldout", objects: Sequence[str] | None = None, stage: int | None = None,
-             maxtime: int | None = None, device: str = "auto") -> EvaluationReport:
-    """Run ``episodes`` greedy episodes of the checkpoint (round-robin over ``objects``) on ``device``.
+             maxtime: int | None = None, device: str = "auto", loop_guard: bool = False) -> EvaluationReport:
+    """Run ``episodes`` greedy episodes of the checkpoint (round-robin over ``objects``) on ``device``
+    (with ``loop_guard``, each through a :class:`LoopGuard`).
 
     ``stage`` is 1-based (default: the stage the checkpoint was trained to); ``objects`` default to
     the training objects; ``layout`` and ``maxtime`` to the training config's.
@@ -237,7 +243,8 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
     try:
         for episode in range(episodes):
             name = names[episode % len(names)]
-            results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit))
+            results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
+                                              loop_guard))
     finally:
         backend.close()
     every = [item for rows in results.values() for item in rows]
@@ -245,15 +252,13 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
                          "spl": _mean(r.spl for r in rows)} for name, rows in results.items()}
     return EvaluationReport(str(checkpoint_path), config.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
                             _mean(r.success for r in every), _mean(r.spl for r in every), _mean(r.length for r in every),
-                            _mean(r.oracle_length for r in every), per_object)
+                            _mean(r.oracle_length for r in every), per_object, loop_guard)
 
 
 def training_split(config: TrainConfig) -> tuple[tuple[str, ...], tuple[Pair, ...]]:
     """The layouts a run trained in (its config's ``layouts`` if it has them, else ``layout``) and the
     (object, receptacle) pairs it held out (its ``heldout_pairs``, else none)."""
-    fields = config.to_dict()
-    layouts = parse_layouts(fields["layouts"]) if fields.get("layouts") else (config.layout,)
-    return layouts, parse_pairs(fields.get("heldout_pairs") or (), PICKABLE, RECEPTACLES)
+    return training_layouts(config), heldout_pairs(config)
 
 
 def _grid_plans(policy: Policy, plans: Sequence[Plan] | None, objects: Sequence[str] | None) -> tuple[Plan, ...]:
@@ -294,7 +299,8 @@ def _split(layout: str, training_layouts: Sequence[str], heldout_pairs: Sequence
 
 
 def _play_layout(policy: Policy, layout: str, plans: Sequence[Plan], stage_index: int, first: int, count: int,
-                 seed: int, limit: int, poses: str, split: Callable[[Pair], str]) -> list[GridEpisode]:
+                 seed: int, limit: int, poses: str, split: Callable[[Pair], str],
+                 loop_guard: bool) -> list[GridEpisode]:
     """Episodes ``first`` .. ``first + count - 1`` of a grid, all in ``layout``, round-robin over ``plans``."""
     backend = InProcessBackend.from_config(policy.config.replace(layout=layout), policy.encoder,
                                            start_set=poses, n_envs=1)
@@ -303,7 +309,7 @@ def _play_layout(policy: Policy, layout: str, plans: Sequence[Plan], stage_index
         for index in range(first, first + count):
             plan = plans[index % len(plans)]
             pair = pair_of(plan)
-            result = play_episode(policy, backend, plan.stage(stage_index), seed + index, limit)
+            result = play_episode(policy, backend, plan.stage(stage_index), seed + index, limit, loop_guard)
             episodes.append(GridEpisode(layout, *pair, plan.text, split(pair), *result))
     finally:
         backend.close()
@@ -313,7 +319,8 @@ def _play_layout(policy: Policy, layout: str, plans: Sequence[Plan], stage_index
 def evaluate_grid(checkpoint_path: str | Path, layouts: str | Sequence[str] | None = None,
                   plans: Sequence[Plan] | None = None, episodes_per_layout: int = 10, seed: int = 0,
                   stage: int | None = None, maxtime: int | None = None, device: str = "auto",
-                  poses: str = "heldout", objects: Sequence[str] | None = None) -> GridReport:
+                  poses: str = "heldout", objects: Sequence[str] | None = None,
+                  loop_guard: bool = False) -> GridReport:
     """Greedy episodes of the checkpoint over ``layouts`` (a ``parse_layouts`` spec or names; default:
     the training layouts) and ``plans`` (default: the checkpoint's instruction over ``objects``, else
     its training objects; given plans are kept only where their object is one of ``objects``); see
@@ -327,8 +334,8 @@ def evaluate_grid(checkpoint_path: str | Path, layouts: str | Sequence[str] | No
     policy, stage_index = _load(checkpoint_path, episodes_per_layout, stage, device)
     plans = _grid_plans(policy, plans, objects)
     _check_plans(plans, stage_index, policy)
-    training_layouts, heldout_pairs = training_split(policy.config)
-    names = names or training_layouts
+    trained_layouts, held_out = training_split(policy.config)
+    names = names or trained_layouts
     limit = maxtime or policy.config.maxtime
     episodes: list[GridEpisode] = []
     skipped: list[SkippedCell] = []
@@ -338,15 +345,15 @@ def evaluate_grid(checkpoint_path: str | Path, layouts: str | Sequence[str] | No
         skipped += [SkippedCell(layout, plan.text, missing) for plan, missing in lacking if missing]
         playable = [plan for plan, missing in lacking if not missing]
         if playable:
-            split = functools.partial(_split, layout, training_layouts, heldout_pairs)
+            split = functools.partial(_split, layout, trained_layouts, held_out)
             episodes += _play_layout(policy, layout, playable, stage_index, layout_index * episodes_per_layout,
-                                     episodes_per_layout, seed, limit, poses, split)
+                                     episodes_per_layout, seed, limit, poses, split, loop_guard)
     if not episodes:
         reasons = "; ".join(f"{cell.layout} lacks {', '.join(cell.missing)}" for cell in skipped[:3])
         raise ValueError(f"every (layout, instruction) cell was skipped: {reasons}")
     return GridReport(str(checkpoint_path), poses, stage_index + 1, episodes_per_layout, seed, names,
-                      training_layouts, tuple(map(pair_name, heldout_pairs)), tuple(plan.text for plan in plans),
-                      tuple(episodes), tuple(skipped))
+                      trained_layouts, tuple(map(pair_name, held_out)), tuple(plan.text for plan in plans),
+                      tuple(episodes), tuple(skipped), loop_guard)
 
 
 def _mean(values: Any) -> float:
@@ -371,6 +378,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--stage", type=int, help="1-based curriculum stage (default: the checkpoint's)")
     parser.add_argument("--maxtime", type=int, help="step limit (default: the training config's)")
     parser.add_argument("--device", default="auto", help="where the networks run: auto (a GPU if present), cpu or cuda")
+    parser.add_argument("--loop-guard", action="store_true",
+                        help="act through the loop guard (no repeated action on a view seen before while an "
+                             "untried one is left; docs/learning.md) instead of plain greedy")
     parser.add_argument("--json", metavar="PATH", help="also write the JSON report to PATH")
     return parser
 
@@ -382,11 +392,11 @@ def _report(args: argparse.Namespace) -> EvaluationReport | GridReport:
     objects = resolve_objects(args.objects) if args.objects else None
     if args.layouts is None and args.instructions is None:
         return evaluate(args.checkpoint, args.episodes, args.seed, args.layout, args.poses, objects,
-                        args.stage, args.maxtime, args.device)
+                        args.stage, args.maxtime, args.device, args.loop_guard)
     plans = None if args.instructions is None else load_instructions(args.instructions)
     layouts = args.layout if args.layouts is None else args.layouts
     return evaluate_grid(args.checkpoint, layouts, plans, args.episodes, args.seed, args.stage, args.maxtime,
-                         args.device, args.poses, objects)
+                         args.device, args.poses, objects, args.loop_guard)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

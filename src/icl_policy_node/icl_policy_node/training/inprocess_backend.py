@@ -1,14 +1,17 @@
-"""The in-process environment backend: ``n_envs`` episodes in one ``icl_sim_node`` world.
+"""The in-process environment backend: ``n_envs`` episodes in local ``icl_sim_node`` worlds.
 
 Each environment is a :class:`~icl_sim_node.core.episode.TaskEpisode` (the one episode core the
-gym env and the sim node wrap too), all sharing one :class:`KitchenWorld` (one PyBullet client,
-one render and visibility cache) and one start sampler. Observations are frozen features from a
-:class:`FeatureCache`, so the encoder runs once per distinct state. Start poses follow the
-episode core's start rule in one part of the layout's seeded split: training uses "train",
-evaluation the held-out rest.
+gym env and the sim node wrap too). A layout's environments share one :class:`KitchenWorld` (one
+PyBullet client, one render and visibility cache), one start sampler and one
+:class:`FeatureCache`, so the encoder runs once per distinct state of the layout. The backend
+starts with one layout; ``reset(..., layout=NAME)`` builds another layout's world, sampler and
+cache on first use (a world config like the first one's, its layout replaced) and moves the
+environment there. Start poses follow the episode core's start rule in one part of each layout's
+seeded split: training uses "train", evaluation the held-out rest.
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -24,52 +27,91 @@ from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.trainer import StepResult
 
 
+@dataclasses.dataclass
+class LayoutWorld:
+    """One layout's world, feature cache and one episode per environment."""
+
+    world: KitchenWorld
+    cache: FeatureCache
+    episodes: list[TaskEpisode]
+
+    def features(self, state: WorldState) -> np.ndarray:
+        """Frozen features of ``state`` (rendered and encoded on the first visit only)."""
+        return self.cache.features(self.world.state_key(state), lambda: self.world.render_state(state))
+
+
 class InProcessBackend:
-    """:class:`icl_policy_node.training.trainer.EnvBackend` on a local world (see the module docstring)."""
+    """:class:`icl_policy_node.training.trainer.EnvBackend` on local worlds (see the module docstring)."""
 
     def __init__(self, world: KitchenWorld, encoder: FrozenEncoder, reward: RewardConfig, n_envs: int,
                  sampler: StartSampler, start_set: str = "train") -> None:
         if n_envs < 1:
             raise ValueError(f"need n_envs >= 1, got {n_envs}")
-        self.world = world
-        self.cache = FeatureCache(encoder)
+        self.encoder = encoder
+        self.reward = reward
         self.n_envs = n_envs
         self.feature_dim = encoder.feature_dim
         self.start_set = check_start_set(start_set)
-        self.episodes = [TaskEpisode(world, reward, sampler) for _ in range(n_envs)]
+        self.holdout_fraction = sampler.holdout_fraction
+        self.layout = world.layout.name
+        self.layouts: dict[str, LayoutWorld] = {self.layout: self._layout_world(world, sampler)}
+        self._current = [self.layouts[self.layout]] * n_envs  # the layout each environment is in
 
     @classmethod
     def from_config(cls, config: TrainConfig, encoder: FrozenEncoder, start_set: str = "train",
                     n_envs: int | None = None) -> "InProcessBackend":
-        """A backend on ``config.layout`` whose episodes start in the split part ``start_set``."""
+        """A backend on ``config.layout`` (others on first use) whose episodes start in ``start_set``."""
         check_start_set(start_set)
         world = KitchenWorld(WorldConfig(layout=config.layout, image_size=config.image_size, seed=config.seed,
                                          render_cache_size=0))
         sampler = StartSampler(world, config.holdout_fraction)
         return cls(world, encoder, config.reward, n_envs or config.n_envs, sampler, start_set)
 
-    def features(self, state: WorldState) -> np.ndarray:
-        """Frozen features of ``state`` (rendered and encoded on the first visit only)."""
-        return self.cache.features(self.world.state_key(state), lambda: self.world.render_state(state))
+    def _layout_world(self, world: KitchenWorld, sampler: StartSampler) -> LayoutWorld:
+        return LayoutWorld(world, FeatureCache(self.encoder),
+                           [TaskEpisode(world, self.reward, sampler) for _ in range(self.n_envs)])
 
-    def reset(self, env: int, plan: Plan, seed: int) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start ``plan`` in environment ``env`` from a start pose drawn with ``seed``."""
-        state = self.episodes[env].reset(plan, np.random.default_rng(seed), self.start_set)
-        return self.features(state), {"start_pose": state.pose.to_dict(), "state_key": self.world.state_key(state),
-                                      "shortest_path_length": self.episodes[env].shortest}
+    def _layout_named(self, name: str) -> LayoutWorld:
+        """The layout ``name``'s world, cache and episodes, built on first use."""
+        if name not in self.layouts:
+            first = self.layouts[self.layout].world
+            world = KitchenWorld(dataclasses.replace(first.config, layout=name))
+            self.layouts[name] = self._layout_world(world, StartSampler(world, self.holdout_fraction))
+        return self.layouts[name]
+
+    @property
+    def episodes(self) -> list[TaskEpisode]:
+        """Each environment's episode (in the layout it was last reset in)."""
+        return [place.episodes[env] for env, place in enumerate(self._current)]
+
+    def cache_states(self) -> dict[str, int]:
+        """Cached feature rows per layout (each ``feature_dim`` float32s)."""
+        return {name: len(place.cache) for name, place in self.layouts.items()}
+
+    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start ``plan`` in environment ``env`` from a start pose drawn with ``seed``, in ``layout``
+        (default: the backend's first layout)."""
+        place = self._layout_named(layout or self.layout)
+        self._current[env] = place
+        episode = place.episodes[env]
+        state = episode.reset(plan, np.random.default_rng(seed), self.start_set)
+        return place.features(state), {"start_pose": state.pose.to_dict(), "state_key": place.world.state_key(state),
+                                       "shortest_path_length": episode.shortest, "layout": place.world.layout.name}
 
     def step(self, env: int, action: int) -> StepResult:
         """Apply ``action`` to environment ``env``'s episode."""
-        episode = self.episodes[env]
+        place = self._current[env]
+        episode = place.episodes[env]
         if episode.plan is None:
             raise RuntimeError(f"environment {env} was stepped before reset")
         step = episode.step(action)
         if step.event is None:
             raise RuntimeError(f"environment {env} was stepped after its episode ended; reset it first")
-        return StepResult(self.features(episode.state), step.reward, step.terminated, step.event.success,
+        return StepResult(place.features(episode.state), step.reward, step.terminated, step.event.success,
                           {"event": step.outcome.event, "subtask_index": step.event.subtask_index,
                            "reason": step.event.reason})
 
     def close(self) -> None:
-        """Release the world's PyBullet client."""
-        self.world.close()
+        """Release every layout's PyBullet client."""
+        for place in self.layouts.values():
+            place.world.close()

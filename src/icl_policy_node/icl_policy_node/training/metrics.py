@@ -12,10 +12,13 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 from torch.utils.tensorboard import SummaryWriter  # noqa: E402
 
-#: Columns of ``metrics.csv`` (one row per finished training episode; ``check_episodes``: greedy-check
-#: episodes played so far in the run, which count toward the stage budgets too).
-EPISODE_FIELDS: tuple[str, ...] = ("episode", "stage", "stage_episode", "object", "return", "length", "success",
-                                   "epsilon", "td_loss", "env_steps", "sps", "wall_time", "check_episodes")
+#: Columns of ``metrics.csv`` (one row per finished training episode; ``object`` and ``layout``: what
+#: the episode was about and where; ``check_episodes``: greedy-check episodes played so far in the run,
+#: which count toward the stage budgets too).
+EPISODE_FIELDS: tuple[str, ...] = ("episode", "stage", "stage_episode", "object", "layout", "return", "length",
+                                   "success", "epsilon", "td_loss", "env_steps", "sps", "wall_time", "check_episodes")
+#: The text columns of ``metrics.csv`` (the rest are numbers).
+TEXT_FIELDS: tuple[str, ...] = ("object", "layout")
 #: Columns of ``checks.csv`` (one row per greedy check: after ``stage_episode`` training episodes of
 #: ``stage``, ``episodes`` greedy episodes with frozen weights, ``env_steps`` of them; ``complete`` 0:
 #: stopped early by ``check_early_stop``, and ``greedy_success`` is then its upper bound).
@@ -27,7 +30,7 @@ def read_metrics(path: str | Path) -> list[dict[str, Any]]:
     """The rows of a ``metrics.csv`` with numeric fields converted."""
     with open(path, newline="") as stream:
         rows = list(csv.DictReader(stream))
-    numeric = (set(EPISODE_FIELDS) | set(CHECK_FIELDS)) - {"object"}
+    numeric = (set(EPISODE_FIELDS) | set(CHECK_FIELDS)) - set(TEXT_FIELDS)
     return [{k: (float(v) if k in numeric and v != "" else v) for k, v in row.items()} for row in rows]
 
 

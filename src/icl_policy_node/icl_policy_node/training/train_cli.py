@@ -5,6 +5,7 @@ Examples::
     icl train --instruction "find the bread, take it, go to the fridge, and place the bread inside"
     icl train --objects 9 --instruction "find the bread"
     icl train --no-curriculum --instruction "find the bread, take it"
+    icl train --layouts gen:0-63 --instructions templates --heldout-pairs apple:sink,mug:shelf
     icl train --resume runs/ICLKitchen-v0__icl__1__1765600000
 """
 from __future__ import annotations
@@ -30,6 +31,12 @@ from icl_policy_node.training.trainer import TrainingError
 FIELD_FLAGS: dict[str, tuple[str, type, str]] = {
     "--instruction": ("instruction", str, "the instruction to learn (parsed into curriculum stages)"),
     "--layout": ("layout", str, "world layout (kitchen, galley, island, tiny or gen:SEED)"),
+    "--layouts": ("layouts", str, "training layouts, one drawn per episode: a list like kitchen,gen:0-63 "
+                  "(held-out seeds gen:1000-1999 are refused)"),
+    "--instructions": ("instructions", str, "instruction set, one drawn per episode: templates, paper or a "
+                       "file, one instruction a line (instead of --instruction and --objects)"),
+    "--heldout-pairs": ("heldout_pairs", str, "object:receptacle pairs kept out of training, comma-separated "
+                        "(with --instructions templates the default is six pairs)"),
     "--seed": ("seed", int, "seed of everything (torch, numpy, random, world)"),
     "--exp-name": ("exp_name", str, "experiment name used in the run folder's name"),
     "--runs-dir": ("runs_dir", str, "folder that holds the run folders"),
@@ -118,9 +125,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     if args.copy_model:
         export_policy(result.model_path, args.copy_model)
-    print(json.dumps({"run_dir": str(result.run_dir), "model": str(result.model_path),
-                      "seconds": round(result.seconds, 1),
-                      "train_episodes": sum(stage["train_episodes"] for stage in result.stages),
-                      "check_episodes": sum(stage["check_episodes"] for stage in result.stages),
-                      "stages": result.stages}, indent=2))
+    print(json.dumps(result.summary(), indent=2))
     return 0

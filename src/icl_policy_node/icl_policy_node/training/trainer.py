@@ -40,7 +40,7 @@ from icl_policy_node.core.checkpoint import Checkpoint, save_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
-                                                  stage_done)
+                                                  stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
@@ -70,8 +70,9 @@ class EnvBackend(Protocol):
     n_envs: int
     feature_dim: int
 
-    def reset(self, env: int, plan: Plan, seed: int) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode of ``plan`` in environment ``env`` (start pose drawn from ``seed``)."""
+    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode of ``plan`` in environment ``env`` (start pose drawn from ``seed``), in
+        ``layout`` (None: the backend's own; a run with several training layouts names one each time)."""
         ...
 
     def step(self, env: int, action: int) -> StepResult:
@@ -111,7 +112,8 @@ class Progress:
 @dataclass
 class _Episode:
     start_index: int  # episodes started before it in this stage (and session)
-    object_index: int
+    plan_index: int  # which of the stage's plans
+    layout: str
     tokens: np.ndarray
     features: np.ndarray
     steps: int = 0
@@ -143,6 +145,7 @@ class CurriculumTrainer:
         self.progress_callback = progress_callback
         self.show_progress = show_progress
         self.stages = build_stages(plan, config)
+        self.layouts = training_layouts(config)
         self.stage_tokens = [np.stack([vocabulary.encode(p.model_text, config.max_tokens) for p in stage.plans])
                              for stage in self.stages]
         network = build_q_network(encoder.feature_dim, vocabulary.embedding_matrix(), self.stages[0].n_actions,
@@ -197,10 +200,13 @@ class CurriculumTrainer:
         return self.progress.stage_results
 
     def _start_episode(self, stage: Stage, env: int, start_index: int) -> _Episode:
-        object_index = int(self.rng.integers(len(stage.objects)))
-        features, _ = self.backend.reset(env, stage.plans[object_index], int(self.rng.integers(2**31)))
-        tokens = self.stage_tokens[self.progress.stage_position][object_index]
-        return _Episode(start_index, object_index, tokens, features)
+        """An episode of one of the stage's plans in one of the training layouts, both drawn uniformly
+        (a run with one layout draws none: the backend's own)."""
+        layout = self.layouts[int(self.rng.integers(len(self.layouts)))] if len(self.layouts) > 1 else None
+        plan_index = int(self.rng.integers(len(stage.plans)))
+        features, _ = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
+        tokens = self.stage_tokens[self.progress.stage_position][plan_index]
+        return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features)
 
     def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
         config, progress, n_envs = self.config, self.progress, self.backend.n_envs
@@ -373,7 +379,7 @@ class CurriculumTrainer:
         progress.stage_episodes += 1
         progress.episodes += 1
         row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
-               "object": stage.objects[episode.object_index], "return": episode.total_reward,
+               "object": stage.objects[episode.plan_index], "layout": episode.layout, "return": episode.total_reward,
                "length": episode.steps, "success": int(success), "epsilon": epsilon,
                "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
                "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}

@@ -1,8 +1,10 @@
 """Setting up, running and resuming one training run (what ``icl train`` and the ROS trainer share).
 
 A run lives in ``<runs_dir>/ICLKitchen-v0__<exp_name>__<seed>__<unix time>/`` (CleanRL-style
-name) with ``config.json``, ``metrics.csv``, ``tensorboard/``, ``curves/``, ``checkpoints/`` and,
-for the ``sim`` encoder pretrained on the fly, ``encoder_sim.pt``.
+name) with ``config.json``, ``metrics.csv``, ``tensorboard/``, ``curves/``, ``checkpoints/``, for the
+``sim`` encoder pretrained on the fly ``encoder_sim.pt``, and when it is done ``summary.json``: the
+stages, and every stage's text evaluated on the final model (forgetting: stage k's instruction after
+the last stage, greedy, held-out poses, ``final_eval_episodes`` episodes each).
 """
 from __future__ import annotations
 
@@ -17,12 +19,14 @@ import torch
 
 from icl_instruction_node.core.parser import parse_instruction
 from icl_instruction_node.core.plan import InstructionError, Plan
+from icl_instruction_node.core.templates import DEFAULT_HELDOUT_PAIRS, pair_name
 from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
 
+from icl_common.core.atomic_files import write_text_atomically
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
-from icl_policy_node.training.curriculum import training_objects
+from icl_policy_node.training.curriculum import heldout_pairs, training_layouts, training_plans
 from icl_policy_node.core.encoders import FrozenEncoder, build_encoder, load_encoder
 from icl_policy_node.training.pretrain import PretrainResult, pretrain_sim_encoder, save_encoder
 from icl_policy_node.training.trainer import CurriculumTrainer, EnvBackend, ProgressCallback
@@ -32,6 +36,7 @@ from icl_sim_node.core.world import WorldConfig
 
 LOG = logging.getLogger("icl.train")
 CONFIG_FILE = "config.json"
+SUMMARY_FILE = "summary.json"
 #: Fields a resumed run may change: where it runs, not what it computes.
 RUNTIME_FIELDS: tuple[str, ...] = ("device",)
 
@@ -51,6 +56,15 @@ class RunResult:
     model_path: Path
     stages: list[dict[str, Any]]
     seconds: float
+    #: every stage's text on the final model: {stage, text, episodes, success_rate, spl, mean_length, per_object}
+    final_evaluations: list[dict[str, Any]]
+
+    def summary(self) -> dict[str, Any]:
+        """What ``summary.json`` and ``icl train`` report."""
+        return {"run_dir": str(self.run_dir), "model": str(self.model_path), "seconds": round(self.seconds, 1),
+                "train_episodes": sum(stage["train_episodes"] for stage in self.stages),
+                "check_episodes": sum(stage["check_episodes"] for stage in self.stages),
+                "stages": self.stages, "final_model_by_stage": self.final_evaluations}
 
 
 def run_name(config: TrainConfig, unix_time: int | None = None) -> str:
@@ -59,20 +73,21 @@ def run_name(config: TrainConfig, unix_time: int | None = None) -> str:
 
 
 def vocabulary_for(plan: Plan, config: TrainConfig) -> Vocabulary:
-    """The vocabulary of every stage text of the plan retargeted to every training object."""
-    texts = [text for name in training_objects(plan, config) for text in plan.retarget(name).stages]
-    return build_vocabulary(texts)
+    """The vocabulary of every stage text of every training plan (a held-out pair's words come from
+    the other instructions that name them)."""
+    return build_vocabulary([text for variant in training_plans(plan, config) for text in variant.stages])
 
 
 def prepare_encoder(config: TrainConfig) -> tuple[FrozenEncoder, PretrainResult | None]:
-    """The run's frozen encoder: from ``encoder_weights``, or (``sim`` without weights) pretrained now."""
+    """The run's frozen encoder: from ``encoder_weights``, or (``sim`` without weights) pretrained now
+    on frames of the training layouts (``pretrain_frames`` split across them)."""
     if config.encoder == "resnet18" or config.encoder_weights:
         return load_encoder(config.encoder, config.encoder_weights or None), None
-    LOG.info("pretraining the sim encoder on layout %r (%d frames)", config.layout, config.pretrain_frames)
-    result = pretrain_sim_encoder(config.layout, config.image_size, config.pretrain_frames, config.pretrain_epochs,
-                                  config.seed)
-    LOG.info("sim encoder: %.1f s, held-out visibility accuracy %.3f", result.seconds,
-             result.validation_visible_accuracy)
+    layouts = training_layouts(config)
+    LOG.info("pretraining the sim encoder on %s (%d frames)", ", ".join(layouts), config.pretrain_frames)
+    result = pretrain_sim_encoder(layouts, config.image_size, config.pretrain_frames, config.pretrain_epochs,
+                                  config.seed, objective=config.pretrain_objective)
+    LOG.info("sim encoder: %s", result.summary())
     return build_encoder("sim", result.state_dict), result
 
 
@@ -82,40 +97,87 @@ def _default_backend(config: TrainConfig, encoder: FrozenEncoder) -> EnvBackend:
     return InProcessBackend.from_config(config, encoder)
 
 
+def evaluate_every_stage(model_path: Path, config: TrainConfig) -> list[dict[str, Any]]:
+    """Each stage's text on the final model (greedy, held-out poses, ``final_eval_episodes`` each):
+    how much of the earlier stages the last one kept."""
+    from icl_policy_node.training.evaluate import evaluate  # it builds on the policy and the backend
+
+    if config.final_eval_episodes == 0:
+        return []
+    n_stages = parse_instruction(config.instruction).n_stages
+    keys = ("stage", "stage_text", "episodes", "success_rate", "spl", "mean_length", "per_object")
+    return [{key: value for key, value in evaluate(model_path, config.final_eval_episodes, stage=k,
+                                                    device=config.device).to_dict().items() if key in keys}
+            for k in range(1, n_stages + 1)]
+
+
 def _run(trainer: CurriculumTrainer, backend: EnvBackend, started: float) -> RunResult:
     try:
         stages = trainer.train()
     finally:
         backend.close()
-    return RunResult(trainer.run_dir, trainer.checkpoint_dir / "model.pt", stages, time.perf_counter() - started)
+    model_path = trainer.checkpoint_dir / "model.pt"
+    LOG.info("evaluating every stage's text on the final model (%d episodes each)", trainer.config.final_eval_episodes)
+    result = RunResult(trainer.run_dir, model_path, stages, time.perf_counter() - started,
+                       evaluate_every_stage(model_path, trainer.config))
+    write_text_atomically(trainer.run_dir / SUMMARY_FILE, json.dumps(result.summary(), indent=2))
+    return result
 
 
-def check_config(config: TrainConfig) -> Plan:
+def resolve_config(config: TrainConfig) -> TrainConfig:
+    """The run's config with what it leaves open filled in (what ``config.json`` saves): with
+    ``instructions``, ``instruction`` becomes the set's first instruction (the checkpoint's plan)
+    and ``objects`` () (the set names its objects); with ``instructions=templates`` and no
+    ``heldout_pairs``, :data:`DEFAULT_HELDOUT_PAIRS`; with ``layouts`` that do not include
+    ``layout``, ``layout`` becomes the first of them. Held-out pairs are written canonically."""
+    changes: dict[str, Any] = {}
+    if config.instructions:
+        changes["objects"] = ()
+        changes["instruction"] = training_plans(parse_instruction(config.instruction), config)[0].text
+    if config.instructions == "templates" and not config.heldout_pairs:
+        changes["heldout_pairs"] = ",".join(map(pair_name, DEFAULT_HELDOUT_PAIRS))
+    elif config.heldout_pairs:
+        changes["heldout_pairs"] = ",".join(map(pair_name, heldout_pairs(config)))
+    layouts = training_layouts(config)
+    if config.layout not in layouts:
+        changes["layout"] = layouts[0]
+    return config.replace(**changes)
+
+
+def check_config(config: TrainConfig) -> tuple[TrainConfig, Plan]:
     """Refuse, before any work, what a run would only refuse later (after minutes of encoder
-    pretraining): the world settings (layout, image size), an object the layout lacks, a runs
-    folder that is a file. A :class:`ConfigError` or :class:`InstructionError` names the problem.
-    Returns the instruction's plan."""
-    try:
-        WorldConfig(layout=config.layout, image_size=config.image_size, seed=config.seed)
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
+    pretraining): the world settings (layouts, image size), a bad instruction set or held-out pair,
+    training instructions with different stages, an object a training layout lacks, a runs folder
+    that is a file. A :class:`ConfigError` or :class:`InstructionError` names the problem.
+    Returns the :func:`resolve_config` config and its instruction's plan."""
+    config = resolve_config(config)
     plan = parse_instruction(config.instruction)
     try:
-        retargeted = [plan.retarget(target) for target in training_objects(plan, config)]
+        plans = training_plans(plan, config)
     except InstructionError as error:
         raise ConfigError(f"the training objects {', '.join(config.objects)} cannot stand in for "
                           f"{plan.subtasks[0].object!r} in {plan.model_text!r}: {error}; train on the "
                           "instruction's own object with objects=() (icl train --objects '')") from None
-    named = {name for variant in retargeted for subtask in variant.subtasks for name in subtask.names}
-    present = get_layout(config.layout).objects
-    missing = sorted(named.difference(present))
-    if missing:
-        raise ConfigError(f"layout {config.layout!r} has no {', '.join(map(repr, missing))}; "
-                          f"it has: {', '.join(present)}")
+    named = {name for variant in plans for subtask in variant.subtasks for name in subtask.names}
+    for layout in training_layouts(config):
+        _check_layout(layout, named, config)
     runs_dir = Path(config.runs_dir)
     if runs_dir.exists() and not runs_dir.is_dir():
         raise ConfigError(f"runs folder {str(runs_dir)!r} is not a folder")
-    return plan
+    return config, plan
+
+
+def _check_layout(layout: str, named: set[str], config: TrainConfig) -> None:
+    """A :class:`ConfigError` if ``layout`` cannot be built with the config's world settings or lacks
+    one of the ``named`` objects."""
+    try:
+        WorldConfig(layout=layout, image_size=config.image_size, seed=config.seed)
+        present = get_layout(layout).objects
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    missing = sorted(named.difference(present))
+    if missing:
+        raise ConfigError(f"layout {layout!r} has no {', '.join(map(repr, missing))}; it has: {', '.join(present)}")
 
 
 def start_run(config: TrainConfig, progress_callback: ProgressCallback | None = None, show_progress: bool = True,
@@ -124,13 +186,13 @@ def start_run(config: TrainConfig, progress_callback: ProgressCallback | None = 
     started = time.perf_counter()
     resolve_device(config.device)  # a missing GPU fails before any work
     torch.set_num_threads(config.torch_threads)
-    plan = check_config(config)
+    config, plan = check_config(config)
     encoder, pretrained = prepare_encoder(config)
     run_dir = run_dir or Path(config.runs_dir) / run_name(config)
     run_dir.mkdir(parents=True, exist_ok=False)
     (run_dir / CONFIG_FILE).write_text(config.to_json())
     if pretrained is not None:
-        save_encoder(run_dir / "encoder_sim.pt", pretrained, config.layout)
+        save_encoder(run_dir / "encoder_sim.pt", pretrained, config.layouts or config.layout)
     backend = backend_factory(config, encoder)
     trainer = CurriculumTrainer(config, plan, backend, encoder, vocabulary_for(plan, config), run_dir,
                                 progress_callback, show_progress)

@@ -1,0 +1,53 @@
+"""The loop guard: greedy action choice that does not repeat itself where it already got nowhere.
+
+A memoryless greedy policy in a deterministic world loops for good once it comes back to an
+observation: a pick or place that fails leaves the frame as it was and is chosen again; turning
+left then right shows the same two frames for ever. The guard remembers, per episode, which
+actions it took on which observation (a hash of the frozen features or of the camera frame).
+On an observation seen before it takes the best-valued action not yet tried there; once every
+allowed action was tried, the one tried least often (the better-valued on a tie). On a new
+observation it is the plain greedy choice, so a policy that never revisits a view acts exactly
+as without it.
+
+It is a recovery behaviour of the policy (like a navigation stack's recoveries when the robot
+is stuck), not part of the learned MDQN: ``icl evaluate`` reports with and without it, the
+policy node turns it on with its ``loop_guard`` parameter, and training never uses it.
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from typing import Sequence
+
+import numpy as np
+
+
+def observation_key(observation: np.ndarray) -> bytes:
+    """A short digest of an observation's bytes (features or a camera frame)."""
+    return hashlib.blake2b(np.ascontiguousarray(observation).tobytes(), digest_size=16).digest()
+
+
+class LoopGuard:
+    """Per-episode memory of (observation, action) pairs; :meth:`choose` picks by it."""
+
+    def __init__(self) -> None:
+        self._tried: dict[bytes, Counter[int]] = {}
+        self.overrides = 0  # choices that differed from the plain greedy one
+
+    def reset(self) -> None:
+        """Forget everything: a new episode starts."""
+        self._tried.clear()
+        self.overrides = 0
+
+    def choose(self, observation: np.ndarray, q_values: Sequence[float], action_ids: Sequence[int]) -> int:
+        """The action to take on ``observation`` among ``action_ids`` given their ``q_values``
+        (indexed by action id); it is recorded as tried there."""
+        if not action_ids:
+            raise ValueError("no actions to choose from")
+        ranked = sorted(action_ids, key=lambda action: -float(q_values[action]))
+        tried = self._tried.setdefault(observation_key(observation), Counter())
+        action = min(ranked, key=lambda a: (tried[a], ranked.index(a)))
+        if action != ranked[0]:
+            self.overrides += 1
+        tried[action] += 1
+        return action
