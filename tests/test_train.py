@@ -327,3 +327,33 @@ def test_checks_stop_early_only_when_they_can_neither_pass_nor_beat_the_best(tmp
             assert best is not None and row["greedy_success"] <= best and row["episodes"] <= config.success_window
         best = row["greedy_success"] if best is None else max(best, row["greedy_success"])
     assert stage["greedy_success_rate"] == best
+
+
+@pytest.mark.slow
+def test_a_later_stage_that_misses_is_retried_from_the_previous_stage_and_keeps_its_best_attempt(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training.trainer import CurriculumTrainer
+
+    scripted = iter([0.4, 0.6, 0.2])  # stage 2: attempt 1 best 0.6, attempt 2 best 0.2, attempt 3 0.5
+    honest = CurriculumTrainer._greedy_success
+
+    def check(self: CurriculumTrainer, stage: Stage, *args: object) -> float:
+        rate = honest(self, stage, *args)
+        return 1.0 if stage.index == 0 else next(scripted, 0.5)
+
+    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", check)
+    config = tiny_config(tmp_path, encoder_file, stage_episodes=30, min_stage_episodes=10, epsilon_decay_fraction=0.2,
+                         greedy_check_every=10, success_window=4, stage_retries=2)
+    result = start_run(config, show_progress=False)
+    stage1, stage2 = result.stages
+    assert stage1["attempts"] == 1 and stage2["attempts"] == 3
+    assert [a["greedy_success"] for a in stage2["earlier_attempts"]] == [0.6, 0.5]
+    assert stage2["greedy_success_rate"] == 0.6  # attempt 1's weights are kept
+    checkpoints = result.run_dir / "checkpoints"
+    kept, final = load_checkpoint(checkpoints / "stage2_attempt1.pt"), load_checkpoint(result.model_path)
+    assert all(torch.equal(kept.model_state[k], v) for k, v in final.model_state.items())
+    assert stage2["episodes"] == sum(a["episodes"] for a in stage2["earlier_attempts"]) + 30  # every attempt counted
+    rows = [row for row in read_metrics(result.run_dir / "metrics.csv") if row["stage"] == 2]
+    assert sorted({row["attempt"] for row in rows}) == [1, 2, 3]
+    assert [row["stage_episode"] for row in rows if row["attempt"] == 2][0] == 1  # counts again per attempt
+    assert stage2["train_episodes"] == len(rows)

@@ -67,6 +67,7 @@
     success_window: 100
     greedy_check_every: 100
     greedy_check_replay: true
+    stage_retries: 0
     check_early_stop: false
     policy_network: online
     reward:

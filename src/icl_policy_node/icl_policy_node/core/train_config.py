@@ -118,6 +118,8 @@ class TrainConfig:
     greedy_check_every: int = parameter(100, "episodes between greedy checks of the exit rule (after the "
                                              "minimum)", low=1)
     greedy_check_replay: bool = parameter(True, "the checks' transitions go to the replay buffer")
+    stage_retries: int = parameter(0, "times a later stage that ends below success_threshold starts again from "
+                                      "the previous stage's checkpoint (the best attempt is kept)", low=0)
     check_early_stop: bool = parameter(False, "a greedy check stops once it can neither pass nor beat the "
                                               "stage's best check (its episodes go to training instead)")
     policy_network: str = parameter("online", "the weights that act, are checked and kept: online, or target "

@@ -14,16 +14,18 @@ from torch.utils.tensorboard import SummaryWriter  # noqa: E402
 
 #: Columns of ``metrics.csv`` (one row per finished training episode; ``object`` and ``layout``: what
 #: the episode was about and where; ``check_episodes``: greedy-check episodes played so far in the run,
-#: which count toward the stage budgets too).
+#: which count toward the stage budgets too; ``attempt``: the stage's attempt, 1 unless it was retried,
+#: ``stage_retries``, and ``stage_episode`` counts from 1 again in each attempt).
 EPISODE_FIELDS: tuple[str, ...] = ("episode", "stage", "stage_episode", "object", "layout", "return", "length",
-                                   "success", "epsilon", "td_loss", "env_steps", "sps", "wall_time", "check_episodes")
+                                   "success", "epsilon", "td_loss", "env_steps", "sps", "wall_time", "check_episodes",
+                                   "attempt")
 #: The text columns of ``metrics.csv`` (the rest are numbers).
 TEXT_FIELDS: tuple[str, ...] = ("object", "layout")
 #: Columns of ``checks.csv`` (one row per greedy check: after ``stage_episode`` training episodes of
 #: ``stage``, ``episodes`` greedy episodes with frozen weights, ``env_steps`` of them; ``complete`` 0:
 #: stopped early by ``check_early_stop``, and ``greedy_success`` is then its upper bound).
 CHECK_FIELDS: tuple[str, ...] = ("stage", "stage_episode", "episodes", "greedy_success", "env_steps",
-                                 "check_episodes", "wall_time", "complete")
+                                 "check_episodes", "wall_time", "complete", "attempt")
 
 
 def read_metrics(path: str | Path) -> list[dict[str, Any]]:

@@ -36,7 +36,7 @@ from tqdm import tqdm
 from icl_instruction_node.core.plan import Plan
 from icl_instruction_node.core.tokenizer import Vocabulary
 
-from icl_policy_node.core.checkpoint import Checkpoint, save_checkpoint
+from icl_policy_node.core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
@@ -102,6 +102,9 @@ class Progress:
     wall_time: float = 0.0
     success_history: list[bool] = field(default_factory=list)
     stage_results: list[dict[str, Any]] = field(default_factory=list)
+    #: the current stage's attempts that missed the threshold and were retried (``stage_retries``):
+    #: {greedy_success, checkpoint (its kept weights), episodes, train_episodes, check_episodes}
+    earlier_attempts: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def stage_played(self) -> int:
@@ -148,19 +151,24 @@ class CurriculumTrainer:
         self.layouts = training_layouts(config)
         self.stage_tokens = [np.stack([vocabulary.encode(p.model_text, config.max_tokens) for p in stage.plans])
                              for stage in self.stages]
-        network = build_q_network(encoder.feature_dim, vocabulary.embedding_matrix(), self.stages[0].n_actions,
-                                  config.lstm_hidden, config.hidden_sizes)
         self.device = resolve_device(config.device)
         self.encoder.to(self.device)
-        self.learner = DQNLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
-                                  config.target_sync_updates, target_tau=config.target_tau, device=self.device,
-                                  bf16=config.bf16_updates)
+        self.learner = self._new_learner(self.stages[0].n_actions)
         self.rng = np.random.default_rng(config.seed)
         self.progress = Progress()
         self.rehearsal = RehearsalMemory(seed=config.seed)
         self._resumed_after: tuple[int, int] | None = None  # (training, check) episodes at the checkpoint
         self._session_start = time.perf_counter()
         self._wall_at_start = 0.0
+
+    def _new_learner(self, n_actions: int) -> DQNLearner:
+        """A learner with a freshly initialised MDQN of ``n_actions`` actions."""
+        config = self.config
+        network = build_q_network(self.encoder.feature_dim, self.vocabulary.embedding_matrix(), n_actions,
+                                  config.lstm_hidden, config.hidden_sizes)
+        return DQNLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
+                          config.target_sync_updates, target_tau=config.target_tau, device=self.device,
+                          bf16=config.bf16_updates)
 
     @property
     def rehearsal_path(self) -> Path:
@@ -267,7 +275,48 @@ class CurriculumTrainer:
             greedy = best[0]
             self.learner.online.load_state_dict(best[1])
             self.learner.sync_target()
+        if self._retry(stage, greedy):
+            return
+        greedy = self._best_attempt(stage, greedy)
         self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger, replay)
+
+    def _retry(self, stage: Stage, greedy: float | None) -> bool:
+        """With ``stage_retries`` left, a later stage that missed ``success_threshold`` starts again
+        from the previous stage's checkpoint (weights, target and optimizer; a new stretch of the
+        run's random streams), after saving this attempt's kept weights as
+        ``stage<k>_attempt<a>.pt``. Returns True if it did."""
+        progress, config = self.progress, self.config
+        missed = greedy is None or greedy < config.success_threshold
+        if not missed or progress.stage_position == 0 or len(progress.earlier_attempts) >= config.stage_retries:
+            return False
+        attempt = len(progress.earlier_attempts) + 1
+        saved = self._save(f"{stage.name}_attempt{attempt}.pt", stage.index)
+        progress.earlier_attempts.append({"greedy_success": greedy, "checkpoint": saved.name,
+                                          "episodes": progress.stage_played, "train_episodes": progress.stage_episodes,
+                                          "check_episodes": progress.stage_check_episodes})
+        LOG.info("%s: attempt %d missed %.2f (best check %s); retrying from %s", stage.name, attempt,
+                 config.success_threshold, greedy, self.stages[progress.stage_position - 1].name)
+        previous = load_checkpoint(self.checkpoint_dir / f"{self.stages[progress.stage_position - 1].name}.pt",
+                                   map_location=self.device)
+        self.learner = self._new_learner(previous.n_actions)
+        self.learner.load_state_dict(previous.training_state["learner"])
+        progress.stage_episodes = progress.stage_check_episodes = 0
+        progress.success_history = []
+        self._save("latest.pt", stage.index)
+        return True
+
+    def _best_attempt(self, stage: Stage, greedy: float | None) -> float | None:
+        """The stage's kept greedy success: this attempt's, or (loading its weights) an earlier
+        attempt's that checked better."""
+        best = max(self.progress.earlier_attempts, key=lambda a: a["greedy_success"] or 0.0, default=None)
+        if best is None or (best["greedy_success"] or 0.0) <= (greedy or 0.0):
+            return greedy
+        LOG.info("%s: keeping attempt %s's weights (%.3f against %.3f)", stage.name, best["checkpoint"],
+                 best["greedy_success"], greedy or 0.0)
+        kept = load_checkpoint(self.checkpoint_dir / best["checkpoint"], map_location=self.device)
+        self.learner.online.load_state_dict(kept.model_state)
+        self.learner.sync_target()
+        return best["greedy_success"]
 
     def _fresh_episodes(self, stage: Stage, first_index: int) -> tuple[NStepAccumulator, list[_Episode]]:
         """New episodes (start indices from ``first_index``) in every environment, dropping those in
@@ -335,7 +384,8 @@ class CurriculumTrainer:
         played = finished + (len(active) if stopped else 0)
         progress.stage_check_episodes += played
         progress.check_episodes += played
-        logger.log_check({"stage": stage.index + 1, "stage_episode": progress.stage_episodes,
+        logger.log_check({"stage": stage.index + 1, "attempt": len(progress.earlier_attempts) + 1,
+                          "stage_episode": progress.stage_episodes,
                           "episodes": played, "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
                           "check_episodes": progress.check_episodes, "wall_time": self._wall_time(),
                           "complete": int(not stopped)}, progress.episodes)
@@ -379,7 +429,8 @@ class CurriculumTrainer:
         progress.stage_episodes += 1
         progress.episodes += 1
         row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
-               "object": stage.objects[episode.plan_index], "layout": episode.layout, "return": episode.total_reward,
+               "object": stage.objects[episode.plan_index], "layout": episode.layout,
+               "attempt": len(progress.earlier_attempts) + 1, "return": episode.total_reward,
                "length": episode.steps, "success": int(success), "epsilon": epsilon,
                "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
                "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}
@@ -397,15 +448,19 @@ class CurriculumTrainer:
         if self.config.rehearsal_fraction > 0 and len(replay):
             self.rehearsal.keep(stage.index, replay, self.config.rehearsal_capacity, self._checked_q_values)
             self.rehearsal.save(self.rehearsal_path)
-        result = {"stage": stage.index + 1, "text": stage.plans[0].text, "episodes": progress.stage_played,
-                  "train_episodes": progress.stage_episodes, "check_episodes": progress.stage_check_episodes,
+        earlier = progress.earlier_attempts
+        result = {"stage": stage.index + 1, "text": stage.plans[0].text,
+                  "episodes": progress.stage_played + sum(a["episodes"] for a in earlier),
+                  "train_episodes": progress.stage_episodes + sum(a["train_episodes"] for a in earlier),
+                  "check_episodes": progress.stage_check_episodes + sum(a["check_episodes"] for a in earlier),
+                  "attempts": len(earlier) + 1, "earlier_attempts": list(earlier),
                   "train_success_rate": window.rate, "greedy_success_rate": greedy, "env_steps": progress.env_steps,
                   "seconds": round(seconds, 1), "n_actions": stage.n_actions}
         LOG.info("finished %s: %s", stage.name, json.dumps(result))
         progress.stage_results.append(result)
         progress.stage_position += 1
         progress.stage_episodes = progress.stage_check_episodes = 0
-        progress.success_history = []
+        progress.success_history, progress.earlier_attempts = [], []
         logger.flush()
         rows = [row for row in read_metrics(logger.csv_path) if row["stage"] == stage.index + 1]
         plot_stage_curve(rows, f"{stage.name}: {stage.plans[0].text}", self.run_dir / "curves" / f"{stage.name}.png",
