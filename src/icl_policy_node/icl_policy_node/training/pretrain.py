@@ -35,6 +35,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from icl_common.core.atomic_files import write_atomically
 from icl_instruction_node.core.catalogue import (ALL_OBJECTS, OPENABLE, PICKABLE, POUR_TARGETS, RECEPTACLES,
                                                   SUBSTANCES, TOGGLEABLE, WASHABLE)
 from icl_sim_node.core.objects import SEG_IDS, state_tags
@@ -314,13 +315,11 @@ def pretrain_sim_encoder(layout: str | Sequence[str], image_size: int = 128, fra
 def save_encoder(path: str | Path, result: PretrainResult, layout: str) -> Path:
     """Write the pretrained weights (a state dict plus a JSON note of how they were made)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     note = {"layout": layout, "objective": result.objective, "frames": result.frames,
             "seconds": round(result.seconds, 1), "validation_visible_accuracy": result.validation_visible_accuracy,
             "validation_loss": result.validation_loss}
-    temporary = path.with_name(f".{path.name}.tmp")
-    torch.save({"state_dict": result.state_dict, "note": json.dumps(note)}, temporary)
-    temporary.replace(path)
+    payload = {"state_dict": result.state_dict, "note": json.dumps(note)}
+    write_atomically(path, lambda stream: torch.save(payload, stream))
     return path
 
 
