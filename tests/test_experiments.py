@@ -174,4 +174,4 @@ def test_the_table1_suite_trains_every_table1_instruction_on_its_own_object_in_a
         for spec in specs:
             config = base.replace(**spec.changes)
             assert config.objects == () and config.layout == "kitchen"
-            assert check_config(config) == parse_instruction(spec.changes["instruction"])  # the kitchen has every object
+            assert check_config(config)[1] == parse_instruction(spec.changes["instruction"])  # the kitchen has every object

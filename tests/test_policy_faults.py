@@ -68,7 +68,9 @@ def test_hundreds_of_malformed_frames_are_skipped_and_good_ones_still_acted_on(r
         assert policy.alive(), policy.log()[-2000:]
         assert last_status(received)["skipped_frames"] >= 100, "most malformed frames reached it and were skipped"
         assert "skipped frame" in policy.log()
-        assert len(actions_of(received)) >= last_status(received)["step"] - 1  # the sim executed its decisions
+        # the sim executed its decisions (its answers may still be on the way on a loaded machine)
+        ros_client.spin_until(lambda: len(actions_of(received)) >= last_status(received)["step"] - 1, 30,
+                              "the sim's answers to the policy's decisions")
 
 
 def test_missing_then_corrupt_checkpoint_is_waited_out_then_each_good_file_is_loaded(ros_domain, ros_client,
