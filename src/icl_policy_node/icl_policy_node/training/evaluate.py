@@ -214,9 +214,14 @@ def _load(checkpoint_path: str | Path, episodes: int, stage: int | None, device:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     torch.set_num_threads(1)
     policy = Policy.from_checkpoint(checkpoint_path, device)
+    return policy, _stage_index(policy, stage)
+
+
+def _stage_index(policy: Policy, stage: int | None) -> int:
+    """The 0-based index of the 1-based ``stage`` (None: the checkpoint's); out of range is an error."""
     if stage is not None and not 1 <= stage <= policy.plan.n_stages:
         raise ValueError(f"stage {stage} out of range; this checkpoint's plan has stages 1..{policy.plan.n_stages}")
-    return policy, policy.checkpoint.stage if stage is None else stage - 1
+    return policy.checkpoint.stage if stage is None else stage - 1
 
 
 def _training_objects(policy: Policy, config: TrainConfig) -> tuple[str, ...]:
@@ -233,24 +238,42 @@ def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, la
     ``stage`` is 1-based (default: the stage the checkpoint was trained to); ``objects`` default to
     the training objects; ``layout`` and ``maxtime`` to the training config's.
     """
-    policy, stage_index = _load(checkpoint_path, episodes, stage, device)
+    (report,) = evaluate_stages(checkpoint_path, (stage,), episodes, seed, layout, poses, objects, maxtime, device,
+                                loop_guard)
+    return report
+
+
+def evaluate_stages(checkpoint_path: str | Path, stages: Sequence[int | None], episodes: int = 100, seed: int = 0,
+                    layout: str | None = None, poses: str = "heldout", objects: Sequence[str] | None = None,
+                    maxtime: int | None = None, device: str = "auto",
+                    loop_guard: bool = False) -> list[EvaluationReport]:
+    """:func:`evaluate` of each of ``stages`` (1-based, None: the checkpoint's), with the checkpoint
+    loaded once and one backend, so the stages share its feature cache and start sampler."""
+    policy, _ = _load(checkpoint_path, episodes, None, device)
+    indices = [_stage_index(policy, stage) for stage in stages]
     config = policy.config.replace(**({"layout": layout} if layout else {}))
-    stage_plan = policy.plan.stage(stage_index)
     names = tuple(objects) if objects else _training_objects(policy, config)
-    limit = maxtime or config.maxtime
     backend = InProcessBackend.from_config(config, policy.encoder, start_set=poses, n_envs=1)
-    results: dict[str, list[EpisodeResult]] = {name: [] for name in names}
     try:
-        for episode in range(episodes):
-            name = names[episode % len(names)]
-            results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
-                                              loop_guard))
+        return [_evaluate_stage(policy, backend, index, names, episodes, seed, maxtime or config.maxtime, poses,
+                                loop_guard, str(checkpoint_path)) for index in indices]
     finally:
         backend.close()
+
+
+def _evaluate_stage(policy: Policy, backend: InProcessBackend, stage_index: int, names: Sequence[str], episodes: int,
+                    seed: int, limit: int, poses: str, loop_guard: bool, checkpoint: str) -> EvaluationReport:
+    """The report of ``episodes`` episodes of stage ``stage_index`` (round-robin over ``names``)."""
+    stage_plan = policy.plan.stage(stage_index)
+    results: dict[str, list[EpisodeResult]] = {name: [] for name in names}
+    for episode in range(episodes):
+        name = names[episode % len(names)]
+        results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
+                                          loop_guard))
     every = [item for rows in results.values() for item in rows]
     per_object = {name: {"episodes": float(len(rows)), "success_rate": _mean(r.success for r in rows),
                          "spl": _mean(r.spl for r in rows)} for name, rows in results.items()}
-    return EvaluationReport(str(checkpoint_path), config.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
+    return EvaluationReport(checkpoint, backend.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
                             _mean(r.success for r in every), _mean(r.spl for r in every), _mean(r.length for r in every),
                             _mean(r.oracle_length for r in every), per_object, loop_guard)
 

@@ -111,6 +111,16 @@ class Progress:
         """Every episode of the current stage, training and checks (what its budget counts)."""
         return self.stage_episodes + self.stage_check_episodes
 
+    @property
+    def attempt(self) -> int:
+        """The current stage's attempt, 1-based (above 1 only after ``stage_retries``)."""
+        return len(self.earlier_attempts) + 1
+
+    def restart_stage(self) -> None:
+        """Zero the current stage's counters: a new stage, or a new attempt of one."""
+        self.stage_episodes = self.stage_check_episodes = 0
+        self.success_history = []
+
 
 @dataclass
 class _Episode:
@@ -289,19 +299,18 @@ class CurriculumTrainer:
         missed = greedy is None or greedy < config.success_threshold
         if not missed or progress.stage_position == 0 or len(progress.earlier_attempts) >= config.stage_retries:
             return False
-        attempt = len(progress.earlier_attempts) + 1
+        attempt = progress.attempt
         saved = self._save(f"{stage.name}_attempt{attempt}.pt", stage.index)
         progress.earlier_attempts.append({"greedy_success": greedy, "checkpoint": saved.name,
                                           "episodes": progress.stage_played, "train_episodes": progress.stage_episodes,
                                           "check_episodes": progress.stage_check_episodes})
-        LOG.info("%s: attempt %d missed %.2f (best check %s); retrying from %s", stage.name, attempt,
-                 config.success_threshold, greedy, self.stages[progress.stage_position - 1].name)
-        previous = load_checkpoint(self.checkpoint_dir / f"{self.stages[progress.stage_position - 1].name}.pt",
-                                   map_location=self.device)
+        previous_stage = self.stages[progress.stage_position - 1].name
+        LOG.info("%s: attempt %d missed %.2f (best check %s); retrying from %s.pt", stage.name, attempt,
+                 config.success_threshold, greedy, previous_stage)
+        previous = load_checkpoint(self.checkpoint_dir / f"{previous_stage}.pt", map_location=self.device)
         self.learner = self._new_learner(previous.n_actions)
         self.learner.load_state_dict(previous.training_state["learner"])
-        progress.stage_episodes = progress.stage_check_episodes = 0
-        progress.success_history = []
+        progress.restart_stage()
         self._save("latest.pt", stage.index)
         return True
 
@@ -384,7 +393,7 @@ class CurriculumTrainer:
         played = finished + (len(active) if stopped else 0)
         progress.stage_check_episodes += played
         progress.check_episodes += played
-        logger.log_check({"stage": stage.index + 1, "attempt": len(progress.earlier_attempts) + 1,
+        logger.log_check({"stage": stage.index + 1, "attempt": progress.attempt,
                           "stage_episode": progress.stage_episodes,
                           "episodes": played, "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
                           "check_episodes": progress.check_episodes, "wall_time": self._wall_time(),
@@ -430,7 +439,7 @@ class CurriculumTrainer:
         progress.episodes += 1
         row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
                "object": stage.objects[episode.plan_index], "layout": episode.layout,
-               "attempt": len(progress.earlier_attempts) + 1, "return": episode.total_reward,
+               "attempt": progress.attempt, "return": episode.total_reward,
                "length": episode.steps, "success": int(success), "epsilon": epsilon,
                "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
                "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}
@@ -459,8 +468,8 @@ class CurriculumTrainer:
         LOG.info("finished %s: %s", stage.name, json.dumps(result))
         progress.stage_results.append(result)
         progress.stage_position += 1
-        progress.stage_episodes = progress.stage_check_episodes = 0
-        progress.success_history, progress.earlier_attempts = [], []
+        progress.restart_stage()
+        progress.earlier_attempts = []
         logger.flush()
         rows = [row for row in read_metrics(logger.csv_path) if row["stage"] == stage.index + 1]
         plot_stage_curve(rows, f"{stage.name}: {stage.plans[0].text}", self.run_dir / "curves" / f"{stage.name}.png",

@@ -100,15 +100,14 @@ def _default_backend(config: TrainConfig, encoder: FrozenEncoder) -> EnvBackend:
 def evaluate_every_stage(model_path: Path, config: TrainConfig) -> list[dict[str, Any]]:
     """Each stage's text on the final model (greedy, held-out poses, ``final_eval_episodes`` each):
     how much of the earlier stages the last one kept."""
-    from icl_policy_node.training.evaluate import evaluate  # it builds on the policy and the backend
+    from icl_policy_node.training.evaluate import evaluate_stages  # it builds on the policy and the backend
 
     if config.final_eval_episodes == 0:
         return []
     n_stages = parse_instruction(config.instruction).n_stages
     keys = ("stage", "stage_text", "episodes", "success_rate", "spl", "mean_length", "per_object")
-    return [{key: value for key, value in evaluate(model_path, config.final_eval_episodes, stage=k,
-                                                    device=config.device).to_dict().items() if key in keys}
-            for k in range(1, n_stages + 1)]
+    reports = evaluate_stages(model_path, range(1, n_stages + 1), config.final_eval_episodes, device=config.device)
+    return [{key: value for key, value in report.to_dict().items() if key in keys} for report in reports]
 
 
 def _run(trainer: CurriculumTrainer, backend: EnvBackend, started: float) -> RunResult:
