@@ -14,6 +14,18 @@ if TYPE_CHECKING:
     from ros_harness import TestClient
 
 
+@pytest.fixture(scope="session", autouse=True)
+def temporary_files_under_pytests_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """This process's temporary files (the node and launch logs of :mod:`ros_harness`, the folders
+    SB3's logger makes) go under pytest's base folder, which pytest prunes, instead of piling up in
+    the system's. Only in this process: child processes and Ray keep theirs."""
+    import tempfile
+
+    previous, tempfile.tempdir = tempfile.tempdir, str(tmp_path_factory.mktemp("tempfile"))
+    yield
+    tempfile.tempdir = previous
+
+
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """A checkpoint of a seconds-long training run on the paper's instruction (seeded; one per

@@ -175,3 +175,24 @@ def test_the_table1_suite_trains_every_table1_instruction_on_its_own_object_in_a
             config = base.replace(**spec.changes)
             assert config.objects == () and config.layout == "kitchen"
             assert check_config(config)[1] == parse_instruction(spec.changes["instruction"])  # the kitchen has every object
+
+
+def test_the_peer_trains_sb3_for_our_env_steps_and_is_evaluated_at_equal_wall_time_and_steps(
+        tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed")
+    summary = run_suite("peer", "quick", seeds=1, root=tmp_path, executor=LocalExecutor(0))
+    assert summary["failed"] == []
+    ours = summary["runs"]["icl__s1"]["totals"]
+    peer_dir = Path(summary["runs"]["sb3-dqn__s1"]["run_dir"])
+    record = json.loads((peer_dir / "checkpoints" / "peer.json").read_text())
+    assert record["target_env_steps"] == ours["env_steps"]  # our run's env steps, checks included
+    assert record["our_seconds"] == ours["seconds"] and record["max_seconds"] == suites.BUDGETS["quick"].peer_max_seconds
+    # SB3 collects rollouts of train_freq (4) steps, so it may pass the target by up to 3
+    assert record["env_steps"] < record["target_env_steps"] + 4 and record["capped"] == (
+        record["env_steps"] < record["target_env_steps"])
+    assert record["wall_time_env_steps"] <= record["env_steps"]
+    assert (peer_dir / "sb3_log" / "progress.csv").read_text().startswith(("rollout", "time", "train"))
+    for name in ("equal_wall_time", "equal_env_steps"):
+        evaluation = json.loads((peer_dir / "evals" / f"{name}.json").read_text())
+        assert evaluation["episodes"] == suites.BUDGETS["quick"].eval_episodes
+        assert 0.0 <= evaluation["success_rate"] <= 1.0 and evaluation["mean_length"] > 0

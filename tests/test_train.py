@@ -14,8 +14,8 @@ from icl_instruction_node.core.plan import InstructionError
 from icl_policy_node.training import train_cli
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
-from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
-                                                  resolve_objects, stage_done)
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, exploration_floor,
+                                                  learning_rate_at, resolve_objects, stage_done)
 from icl_policy_node.training.dqn import DQNLearner
 from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.training_run import start_run
@@ -93,6 +93,18 @@ def test_epsilon_decays_linearly_then_stays() -> None:
     stage = Stage(0, (), 3, 100, 10)
     assert [round(epsilon_at(e, stage, config, True), 3) for e in (0, 25, 50, 80)] == [0.9, 0.5, 0.1, 0.1]
     assert [round(epsilon_at(e, stage, config, False), 3) for e in (0, 25, 50)] == [0.5, 0.3, 0.1]
+
+
+def test_the_exploration_floor_is_the_plans_failure_rate_times_struggle_epsilon() -> None:
+    assert exploration_floor([0, 0, 1], TrainConfig()) == 0.0  # off by default
+    config = TrainConfig(struggle_epsilon=0.4)
+    assert exploration_floor([], config) == pytest.approx(0.4)  # nothing finished yet: not learned
+    assert exploration_floor([0, 1, 1, 1], config) == pytest.approx(0.1)
+    assert exploration_floor([1, 1], config) == 0.0
+    with pytest.raises(ConfigError, match="struggle_epsilon"):
+        TrainConfig(struggle_epsilon=1.5)
+    with pytest.raises(ConfigError, match="struggle_window"):
+        TrainConfig(struggle_window=0)
 
 
 def test_a_stage_ends_on_its_budget_or_on_greedy_success() -> None:
@@ -357,3 +369,52 @@ def test_a_later_stage_that_misses_is_retried_from_the_previous_stage_and_keeps_
     assert sorted({row["attempt"] for row in rows}) == [1, 2, 3]
     assert [row["stage_episode"] for row in rows if row["attempt"] == 2][0] == 1  # counts again per attempt
     assert stage2["train_episodes"] == len(rows)
+
+
+@pytest.mark.slow
+def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_hands_over(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training import trainer as trainer_module
+    from icl_policy_node.training.guide import StageGuide
+
+    calls: list[tuple[int, bool, list[str]]] = []
+    in_check = [False]
+    honest_act, honest_check = StageGuide.act, trainer_module.CurriculumTrainer._greedy_success
+
+    def act(self: StageGuide, learner: DQNLearner, features: object, plan_indices: list[int]) -> object:
+        actions = honest_act(self, learner, features, plan_indices)
+        calls.append((self.subtasks, in_check[0], [int(a) for a in actions]))
+        return actions
+
+    def check(self: object, *args: object) -> float:
+        in_check[0] = True
+        try:
+            return honest_check(self, *args)
+        finally:
+            in_check[0] = False
+
+    monkeypatch.setattr(StageGuide, "act", act)
+    monkeypatch.setattr(trainer_module.CurriculumTrainer, "_greedy_success", check)
+    config = tiny_config(tmp_path, encoder_file, guide_fraction=0.5)
+    result = start_run(config, show_progress=False)
+    rows = read_metrics(result.run_dir / "metrics.csv")
+    assert not any(row["guided"] for row in rows if row["stage"] == 1)  # stage 1 has no previous stage
+    stage2 = [row["guided"] for row in rows if row["stage"] == 2]
+    assert 0 < sum(stage2) < len(stage2)  # about half of them
+    assert calls and all(subtasks == 1 and not checking for subtasks, checking, _ in calls)
+    assert all(action in (0, 1, 2) for *_, actions in calls for action in actions)  # stage 1's own actions
+
+
+def test_a_guide_acts_greedily_over_its_own_actions_and_hands_over_after_its_subtasks() -> None:
+    import numpy as np
+
+    from icl_policy_node.training.guide import StageGuide
+
+    class Learner:
+        def q_values(self, features: object, tokens: np.ndarray, network: object) -> np.ndarray:
+            return np.array([[1.0, 2.0, 0.5, 9.0], [3.0, 0.0, 0.0, 9.0]])  # action 3: not the guide's
+
+    guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, np.array([[1, 2], [3, 4]]))
+    assert list(guide.act(Learner(), np.zeros((2, 4)), [1, 0])) == [1, 0]
+    assert not guide.hands_over({"subtask_index": 1}) and guide.hands_over({"subtask_index": 2})
+    assert not guide.hands_over({"interrupted": True})  # a step the backend could not finish

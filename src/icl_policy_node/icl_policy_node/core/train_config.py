@@ -105,6 +105,15 @@ class TrainConfig:
                                         "exits on greedy success)", low=0.0, high=1.0)
     epsilon_decay_fraction: float = parameter(0.2, "share of the stage's episode budget over which epsilon decays",
                                               low=0.0, high=1.0)
+    guide_fraction: float = parameter(0.0, "share of a later stage's training episodes in which the previous "
+                                           "stage's kept weights, reading the previous stage's text, act until "
+                                           "its subtasks are done (Jump-Start RL roll-in; 0: off)",
+                                      low=0.0, high=1.0)
+    struggle_epsilon: float = parameter(0.0, "a training episode explores with at least this epsilon times the "
+                                             "failure rate of its plan's last struggle_window training episodes "
+                                             "(0: off; keeps exploring an object the stage has not learned)",
+                                        low=0.0, high=1.0)
+    struggle_window: int = parameter(30, "training episodes per plan that struggle_epsilon looks back on", low=1)
     maxtime: int = parameter(200, "steps per episode before it is cut off", low=1)
     n_envs: int = parameter(8, "environments stepped together (inprocess backend)", low=1)
     # curriculum: a stage ends after its budget, or when the success of the greedy policy over

@@ -6,7 +6,7 @@ for as many env steps as our run took (``task["peer"]["env_steps"]``), stopping 
 ``max_seconds`` of wall time if that comes first. The model as it was when its wall time reached
 our run's (``model_wall_time.zip``) and at the end (``model.zip``) are evaluated greedily on
 held-out start poses with SB3's own ``evaluate_policy``; ``checkpoints/peer.json`` records the
-env steps, episodes and seconds each had. SB3 defaults otherwise, but a replay buffer of at most :data:`PEER_BUFFER` transitions (its
+env steps, episodes and seconds each had, and ``sb3_log/progress.csv`` is SB3's own log of the run. SB3 defaults otherwise, but a replay buffer of at most :data:`PEER_BUFFER` transitions (its
 default million image pairs would not fit in memory: at 128 px one transition holds two
 49 KB images).
 """
@@ -60,6 +60,7 @@ def run_peer(task: dict[str, Any]) -> tuple[bool, int]:
 def _train(config: TrainConfig, peer: dict[str, Any], run_dir: Path) -> None:
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import configure
 
     checkpoints = run_dir / "checkpoints"
     checkpoints.mkdir(parents=True, exist_ok=True)
@@ -83,6 +84,7 @@ def _train(config: TrainConfig, peer: dict[str, Any], run_dir: Path) -> None:
 
     model = DQN("MultiInputPolicy", env, seed=config.seed, buffer_size=min(config.replay_capacity, PEER_BUFFER),
                 device="cpu", verbose=0)
+    model.set_logger(configure(str(run_dir / "sb3_log"), ["csv"]))  # SB3's own curve, in the run folder
     started = time.perf_counter()
     model.learn(total_timesteps=record["target_env_steps"], callback=Clock())
     seconds = time.perf_counter() - started

@@ -9,7 +9,10 @@ Stage k starts from stage k-1's weights (the action head grows, trained rows kep
 fresh replay buffer and epsilon restarting (``epsilon_restart``). With ``rehearsal_fraction`` > 0
 each finished stage keeps the states of its last ``rehearsal_capacity`` transitions and the
 Q-values its checked weights gave them; that share of every later minibatch's rows keeps those
-Q-values by distillation (saved as ``rehearsal.npz`` in the run folder, for resume).
+Q-values by distillation (saved as ``rehearsal.npz`` in the run folder, for resume). With
+``guide_fraction`` > 0 the previous stage's kept weights roll in that share of a later stage's
+training episodes (:mod:`icl_policy_node.training.guide`); with ``struggle_epsilon`` > 0 a plan
+that keeps failing keeps exploring after the decay.
 A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
 one that runs out of budget keeps the weights of its best greedy check. The budget counts every
 episode the agent plays: training episodes and greedy-check episodes. The trainer writes
@@ -39,9 +42,10 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import TrainConfig
-from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
-                                                  stage_done, training_layouts)
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, exploration_floor,
+                                                  learning_rate_at, stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
+from icl_policy_node.training.guide import StageGuide
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
 from icl_policy_node.core.model import build_q_network
@@ -101,6 +105,8 @@ class Progress:
     updates: int = 0
     wall_time: float = 0.0
     success_history: list[bool] = field(default_factory=list)
+    #: the current stage's last ``struggle_window`` training outcomes per plan index, as "index" -> [0/1]
+    plan_outcomes: dict[str, list[int]] = field(default_factory=dict)
     stage_results: list[dict[str, Any]] = field(default_factory=list)
     #: the current stage's attempts that missed the threshold and were retried (``stage_retries``):
     #: {greedy_success, checkpoint (its kept weights), episodes, train_episodes, check_episodes}
@@ -120,6 +126,7 @@ class Progress:
         """Zero the current stage's counters: a new stage, or a new attempt of one."""
         self.stage_episodes = self.stage_check_episodes = 0
         self.success_history = []
+        self.plan_outcomes = {}
 
 
 @dataclass
@@ -129,6 +136,8 @@ class _Episode:
     layout: str
     tokens: np.ndarray
     features: np.ndarray
+    guided: bool = False  # the previous stage rolled it in (``guide_fraction``)
+    guiding: bool = False  # the guide still acts
     steps: int = 0
     total_reward: float = 0.0
 
@@ -167,6 +176,7 @@ class CurriculumTrainer:
         self.rng = np.random.default_rng(config.seed)
         self.progress = Progress()
         self.rehearsal = RehearsalMemory(seed=config.seed)
+        self.guide: StageGuide | None = None  # the current stage's, with guide_fraction > 0
         self._resumed_after: tuple[int, int] | None = None  # (training, check) episodes at the checkpoint
         self._session_start = time.perf_counter()
         self._wall_at_start = 0.0
@@ -217,19 +227,38 @@ class CurriculumTrainer:
             logger.close()
         return self.progress.stage_results
 
-    def _start_episode(self, stage: Stage, env: int, start_index: int) -> _Episode:
+    def _start_episode(self, stage: Stage, env: int, start_index: int, training: bool = True) -> _Episode:
         """An episode of one of the stage's plans in one of the training layouts, both drawn uniformly
-        (a run with one layout draws none: the backend's own)."""
+        (a run with one layout draws none: the backend's own); a ``training`` one is guided with
+        probability ``guide_fraction`` once the stage has a guide."""
         layout = self.layouts[int(self.rng.integers(len(self.layouts)))] if len(self.layouts) > 1 else None
         plan_index = int(self.rng.integers(len(stage.plans)))
         features, _ = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
         tokens = self.stage_tokens[self.progress.stage_position][plan_index]
-        return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features)
+        guided = training and self.guide is not None and bool(self.rng.random() < self.config.guide_fraction)
+        return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided)
+
+    def _stage_guide(self, stage: Stage) -> StageGuide | None:
+        """The guide of a later stage (``guide_fraction`` > 0): the previous stage's checkpoint, frozen."""
+        position = self.progress.stage_position
+        if not self.config.guide_fraction or position == 0:
+            return None
+        previous = self.stages[position - 1]
+        checkpoint = load_checkpoint(self.checkpoint_dir / f"{previous.name}.pt", map_location=self.device)
+        network = build_q_network(self.encoder.feature_dim, self.vocabulary.embedding_matrix(), checkpoint.n_actions,
+                                  self.config.lstm_hidden, self.config.hidden_sizes)
+        network.load_state_dict(checkpoint.model_state)
+        allowed = np.zeros(checkpoint.n_actions, dtype=bool)
+        allowed[list(previous.action_ids)] = True
+        tokens = np.stack([self.vocabulary.encode(plan.stage(previous.index).model_text, self.config.max_tokens)
+                           for plan in stage.plans])
+        return StageGuide(network.to(self.device).eval(), allowed, previous.index + 1, tokens)
 
     def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
         config, progress, n_envs = self.config, self.progress, self.backend.n_envs
         self.learner.grow_actions(stage.n_actions)
         self.learner.allow_actions(stage.action_ids)
+        self.guide = self._stage_guide(stage)
         replay = ReplayBuffer(config.replay_capacity, self.encoder.feature_dim, config.max_tokens,
                               seed=int(self.rng.integers(2**31)))
         window = SuccessWindow(config.success_window, progress.success_history)
@@ -254,9 +283,9 @@ class CurriculumTrainer:
                     n_step, episodes = self._fresh_episodes(stage, started)
                     started += n_envs
                     continue
-                epsilon = epsilon_at(progress.stage_episodes, stage, config, progress.stage_position == 0)
+                epsilons = self._epsilons(stage, episodes)
                 self.learner.set_learning_rate(learning_rate_at(best[0] if best else None, config))
-                results = self._step_all(episodes, list(range(n_envs)), epsilon, n_step, replay)
+                results = self._step_all(episodes, list(range(n_envs)), epsilons, n_step, replay)
                 update_credit += n_envs * config.updates_per_step
                 while len(replay) >= config.learning_starts and update_credit >= 1.0:
                     losses.append(self._update(replay, stage))
@@ -266,11 +295,11 @@ class CurriculumTrainer:
                     if result is None:
                         continue
                     if progress.stage_played < stage.episode_budget:
-                        row = self._finish_episode(stage, episodes[env], result.success, epsilon, losses, sps,
-                                                   window)
+                        row = self._finish_episode(stage, episodes[env], result.success, float(epsilons[env]),
+                                                   losses, sps, window)
                         logger.log_episode(row, window.rate)
                         bar.update(1)
-                        bar.set_postfix(success=f"{window.rate:.2f}", eps=f"{epsilon:.2f}", sps=f"{sps:.0f}")
+                        bar.set_postfix(success=f"{window.rate:.2f}", eps=f"{epsilons[env]:.2f}", sps=f"{sps:.0f}")
                         if progress.episodes % config.checkpoint_every == 0:
                             logger.flush()
                             self._save("latest.pt", stage.index)
@@ -289,6 +318,14 @@ class CurriculumTrainer:
             return
         greedy = self._best_attempt(stage, greedy)
         self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger, replay)
+
+    def _epsilons(self, stage: Stage, episodes: list[_Episode]) -> np.ndarray:
+        """Each environment's epsilon for its next step: the stage's schedule, or its episode's plan's
+        :func:`~icl_policy_node.training.curriculum.exploration_floor` where that is higher."""
+        progress = self.progress
+        scheduled = epsilon_at(progress.stage_episodes, stage, self.config, progress.stage_position == 0)
+        return np.array([max(scheduled, exploration_floor(progress.plan_outcomes.get(str(e.plan_index), []),
+                                                          self.config)) for e in episodes])
 
     def _retry(self, stage: Stage, greedy: float | None) -> bool:
         """With ``stage_retries`` left, a later stage that missed ``success_threshold`` starts again
@@ -327,23 +364,29 @@ class CurriculumTrainer:
         self.learner.sync_target()
         return best["greedy_success"]
 
-    def _fresh_episodes(self, stage: Stage, first_index: int) -> tuple[NStepAccumulator, list[_Episode]]:
-        """New episodes (start indices from ``first_index``) in every environment, dropping those in
-        flight, and an empty n-step window."""
+    def _fresh_episodes(self, stage: Stage, first_index: int,
+                        training: bool = True) -> tuple[NStepAccumulator, list[_Episode]]:
+        """New (``training`` or check) episodes (start indices from ``first_index``) in every
+        environment, dropping those in flight, and an empty n-step window."""
         n_envs = self.backend.n_envs
         n_step = NStepAccumulator(n_envs, self.config.n_step, self.config.gamma)
-        return n_step, [self._start_episode(stage, env, first_index + env) for env in range(n_envs)]
+        return n_step, [self._start_episode(stage, env, first_index + env, training) for env in range(n_envs)]
 
-    def _step_all(self, episodes: list[_Episode], envs: list[int], epsilon: float, n_step: NStepAccumulator,
-                  replay: ReplayBuffer | None) -> dict[int, StepResult | None]:
-        """One epsilon-greedy step of the policy network in each of ``envs``; transitions go to
-        ``replay`` (None: nowhere).
+    def _step_all(self, episodes: list[_Episode], envs: list[int], epsilon: float | np.ndarray,
+                  n_step: NStepAccumulator, replay: ReplayBuffer | None) -> dict[int, StepResult | None]:
+        """One epsilon-greedy step of the policy network in each of ``envs`` (``epsilon``: one for
+        all, or one per environment); transitions go to ``replay`` (None: nowhere).
 
         Returns, per environment, the final step's result if its episode ended, else None.
         """
         features = np.stack([episodes[env].features for env in envs])
         tokens = np.stack([episodes[env].tokens for env in envs])
-        actions = self.learner.act(features, tokens, epsilon, self.rng, self._policy_network())
+        rows_epsilon = epsilon if np.isscalar(epsilon) else np.asarray(epsilon)[envs]
+        actions = self.learner.act(features, tokens, rows_epsilon, self.rng, self._policy_network())
+        guided = [row for row, env in enumerate(envs) if episodes[env].guiding]
+        if guided:
+            actions[guided] = self.guide.act(self.learner, features[guided],
+                                             [episodes[envs[row]].plan_index for row in guided])
         ended: dict[int, StepResult | None] = {}
         transitions = []
         for row, env in enumerate(envs):
@@ -351,6 +394,7 @@ class CurriculumTrainer:
             episode.steps += 1
             episode.total_reward += result.reward
             episode.features = result.features
+            episode.guiding = episode.guiding and not self.guide.hands_over(result.info)
             over = result.terminated or episode.steps >= self.config.maxtime
             transitions += n_step.push(env, features[row], tokens[row], int(actions[row]), result.reward,
                                        result.features, result.terminated, over)
@@ -379,7 +423,7 @@ class CurriculumTrainer:
         size = min(self.config.success_window, stage.episode_budget - progress.stage_played)
         start_steps, successes, finished, stopped = progress.env_steps, 0, 0, False
         while finished < size and not stopped:
-            n_step, episodes = self._fresh_episodes(stage, 0)
+            n_step, episodes = self._fresh_episodes(stage, 0, training=False)
             active = list(range(min(n_envs, size - finished)))
             while active:
                 ended = self._step_all(episodes, active, 0.0, n_step, replay_or_none)
@@ -435,11 +479,13 @@ class CurriculumTrainer:
         progress = self.progress
         window.add(episode.start_index, success)
         progress.success_history = list(window.outcomes)
+        outcomes = progress.plan_outcomes.setdefault(str(episode.plan_index), [])
+        outcomes[:] = (outcomes + [int(success)])[-self.config.struggle_window:]
         progress.stage_episodes += 1
         progress.episodes += 1
         row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
                "object": stage.objects[episode.plan_index], "layout": episode.layout,
-               "attempt": progress.attempt, "return": episode.total_reward,
+               "attempt": progress.attempt, "guided": int(episode.guided), "return": episode.total_reward,
                "length": episode.steps, "success": int(success), "epsilon": epsilon,
                "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
                "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}
