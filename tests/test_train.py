@@ -14,8 +14,8 @@ from icl_instruction_node.core.plan import InstructionError
 from icl_policy_node.training import train_cli
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
-from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, exploration_floor,
-                                                  learning_rate_at, resolve_objects, stage_done)
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
+                                                  resolve_objects, stage_done)
 from icl_policy_node.training.dqn import DQNLearner
 from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.training_run import start_run
@@ -93,18 +93,6 @@ def test_epsilon_decays_linearly_then_stays() -> None:
     stage = Stage(0, (), 3, 100, 10)
     assert [round(epsilon_at(e, stage, config, True), 3) for e in (0, 25, 50, 80)] == [0.9, 0.5, 0.1, 0.1]
     assert [round(epsilon_at(e, stage, config, False), 3) for e in (0, 25, 50)] == [0.5, 0.3, 0.1]
-
-
-def test_the_exploration_floor_is_the_plans_failure_rate_times_struggle_epsilon() -> None:
-    assert exploration_floor([0, 0, 1], TrainConfig()) == 0.0  # off by default
-    config = TrainConfig(struggle_epsilon=0.4)
-    assert exploration_floor([], config) == pytest.approx(0.4)  # nothing finished yet: not learned
-    assert exploration_floor([0, 1, 1, 1], config) == pytest.approx(0.1)
-    assert exploration_floor([1, 1], config) == 0.0
-    with pytest.raises(ConfigError, match="struggle_epsilon"):
-        TrainConfig(struggle_epsilon=1.5)
-    with pytest.raises(ConfigError, match="struggle_window"):
-        TrainConfig(struggle_window=0)
 
 
 def test_a_stage_ends_on_its_budget_or_on_greedy_success() -> None:

@@ -26,8 +26,9 @@ def kill_after(episodes: int):
     return callback
 
 
-def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path) -> None:
-    config = tiny_config(tmp_path, encoder_file, checkpoint_every=10)
+@pytest.mark.parametrize("guide_fraction", [0.0, 0.5])  # 0.5: the resumed stage 2 reloads its guide
+def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path, guide_fraction: float) -> None:
+    config = tiny_config(tmp_path, encoder_file, checkpoint_every=10, guide_fraction=guide_fraction)
     with pytest.raises(Killed):
         start_run(config, progress_callback=kill_after(12), show_progress=False)
     (run_dir,) = tmp_path.iterdir()
@@ -44,6 +45,8 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file:
     assert [s["stage"] for s in result.stages] == [1, 2]
     final = load_checkpoint(result.model_path)
     assert final.n_actions == 4 and final.stage == 1
+    guided = [row["guided"] for row in rows if row["stage"] == 2]
+    assert (sum(guided) > 0) == (guide_fraction > 0)
 
 
 def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file: Path,
@@ -80,26 +83,3 @@ def test_resume_may_change_the_device_and_loads_with_map_location(tmp_path: Path
     assert locations == [torch.device("cpu")]
     assert [s["stage"] for s in result.stages] == [1, 2]
     assert all(value.device.type == "cpu" for value in load_checkpoint(result.model_path).model_state.values())
-
-
-def test_struggle_exploration_follows_each_plans_own_failures_across_a_resume(tmp_path: Path,
-                                                                               encoder_file: Path) -> None:
-    # one environment, so each step ends at most one episode and every row's epsilon is known exactly
-    config = tiny_config(tmp_path, encoder_file, n_envs=1, checkpoint_every=5, struggle_epsilon=0.6,
-                         struggle_window=4, epsilon_decay_fraction=0.1, success_threshold=1.0)
-    with pytest.raises(Killed):
-        start_run(config, progress_callback=kill_after(15), show_progress=False)
-    (run_dir,) = tmp_path.iterdir()
-    resume_run(run_dir, show_progress=False)
-    rows = read_metrics(run_dir / "metrics.csv")
-    decay = config.epsilon_decay_fraction * config.stage_episodes
-    raised = 0
-    for i, row in enumerate(rows):
-        if row["stage_episode"] - 1 < decay:  # the schedule's own epsilon, above the floor
-            continue
-        earlier = [r["success"] for r in rows[:i] if (r["stage"], r["object"]) == (row["stage"], row["object"])]
-        earlier = earlier[-config.struggle_window:]
-        floor = 0.6 * (1 - sum(earlier) / len(earlier)) if earlier else 0.6
-        assert row["epsilon"] == pytest.approx(floor), (i, row, earlier)
-        raised += row["epsilon"] > 0
-    assert raised  # the tiny run fails often enough to explore again after the decay

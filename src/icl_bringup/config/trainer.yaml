@@ -60,8 +60,6 @@
     epsilon_end: 0.0
     epsilon_decay_fraction: 0.2
     guide_fraction: 0.0          # > 0: the previous stage rolls in that share of the episodes
-    struggle_epsilon: 0.0
-    struggle_window: 30
     maxtime: 200
     n_envs: 8
     stage_episodes: 3000

@@ -109,11 +109,6 @@ class TrainConfig:
                                            "stage's kept weights, reading the previous stage's text, act until "
                                            "its subtasks are done (Jump-Start RL roll-in; 0: off)",
                                       low=0.0, high=1.0)
-    struggle_epsilon: float = parameter(0.0, "a training episode explores with at least this epsilon times the "
-                                             "failure rate of its plan's last struggle_window training episodes "
-                                             "(0: off; keeps exploring an object the stage has not learned)",
-                                        low=0.0, high=1.0)
-    struggle_window: int = parameter(30, "training episodes per plan that struggle_epsilon looks back on", low=1)
     maxtime: int = parameter(200, "steps per episode before it is cut off", low=1)
     n_envs: int = parameter(8, "environments stepped together (inprocess backend)", low=1)
     # curriculum: a stage ends after its budget, or when the success of the greedy policy over

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES
@@ -172,17 +171,6 @@ def epsilon_at(episode: int, stage: Stage, config: TrainConfig, first: bool) -> 
     decay_episodes = max(1.0, config.epsilon_decay_fraction * stage.episode_budget)
     fraction = min(1.0, episode / decay_episodes)
     return start + (config.epsilon_end - start) * fraction
-
-
-def exploration_floor(outcomes: Sequence[int], config: TrainConfig) -> float:
-    """The least epsilon of a training episode whose plan's last training episodes ended in
-    ``outcomes`` (1: success): ``struggle_epsilon`` times their failure rate, the whole of it for a
-    plan that has not finished an episode yet. It keeps a stage exploring for an object it has not
-    learned after the decay has made the rest greedy."""
-    if not config.struggle_epsilon:
-        return 0.0
-    failure = 1.0 - sum(outcomes) / len(outcomes) if outcomes else 1.0
-    return config.struggle_epsilon * failure
 
 
 def learning_rate_at(best_check: float | None, config: TrainConfig) -> float:

@@ -151,10 +151,10 @@ class DQNLearner:
         """Q-values (N x n_actions) of ``network`` (default: the online one), in float32."""
         return (network or self.online)(self._tensor(features), self._tensor(tokens)).cpu().numpy()
 
-    def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float | np.ndarray, rng: np.random.Generator,
+    def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float, rng: np.random.Generator,
             network: nn.Module | None = None) -> np.ndarray:
         """Epsilon-greedy actions of ``network`` (default: the online one) for N states, over the
-        allowed actions only (:meth:`allow_actions`); ``epsilon`` is one for all or one per state."""
+        allowed actions only (:meth:`allow_actions`)."""
         allowed = self.allowed.cpu().numpy()
         greedy = np.where(allowed, self.q_values(features, tokens, network), -np.inf).argmax(axis=1)
         explore = rng.random(len(greedy)) < epsilon

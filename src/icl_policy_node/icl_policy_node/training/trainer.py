@@ -11,8 +11,7 @@ each finished stage keeps the states of its last ``rehearsal_capacity`` transiti
 Q-values its checked weights gave them; that share of every later minibatch's rows keeps those
 Q-values by distillation (saved as ``rehearsal.npz`` in the run folder, for resume). With
 ``guide_fraction`` > 0 the previous stage's kept weights roll in that share of a later stage's
-training episodes (:mod:`icl_policy_node.training.guide`); with ``struggle_epsilon`` > 0 a plan
-that keeps failing keeps exploring after the decay.
+training episodes (:mod:`icl_policy_node.training.guide`).
 A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
 one that runs out of budget keeps the weights of its best greedy check. The budget counts every
 episode the agent plays: training episodes and greedy-check episodes. The trainer writes
@@ -42,8 +41,8 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import TrainConfig
-from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, exploration_floor,
-                                                  learning_rate_at, stage_done, training_layouts)
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
+                                                  stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.training.guide import StageGuide
 from icl_policy_node.core.encoders import FrozenEncoder
@@ -105,8 +104,6 @@ class Progress:
     updates: int = 0
     wall_time: float = 0.0
     success_history: list[bool] = field(default_factory=list)
-    #: the current stage's last ``struggle_window`` training outcomes per plan index, as "index" -> [0/1]
-    plan_outcomes: dict[str, list[int]] = field(default_factory=dict)
     stage_results: list[dict[str, Any]] = field(default_factory=list)
     #: the current stage's attempts that missed the threshold and were retried (``stage_retries``):
     #: {greedy_success, checkpoint (its kept weights), episodes, train_episodes, check_episodes}
@@ -126,7 +123,6 @@ class Progress:
         """Zero the current stage's counters: a new stage, or a new attempt of one."""
         self.stage_episodes = self.stage_check_episodes = 0
         self.success_history = []
-        self.plan_outcomes = {}
 
 
 @dataclass
@@ -283,9 +279,9 @@ class CurriculumTrainer:
                     n_step, episodes = self._fresh_episodes(stage, started)
                     started += n_envs
                     continue
-                epsilons = self._epsilons(stage, episodes)
+                epsilon = epsilon_at(progress.stage_episodes, stage, config, progress.stage_position == 0)
                 self.learner.set_learning_rate(learning_rate_at(best[0] if best else None, config))
-                results = self._step_all(episodes, list(range(n_envs)), epsilons, n_step, replay)
+                results = self._step_all(episodes, list(range(n_envs)), epsilon, n_step, replay)
                 update_credit += n_envs * config.updates_per_step
                 while len(replay) >= config.learning_starts and update_credit >= 1.0:
                     losses.append(self._update(replay, stage))
@@ -295,11 +291,11 @@ class CurriculumTrainer:
                     if result is None:
                         continue
                     if progress.stage_played < stage.episode_budget:
-                        row = self._finish_episode(stage, episodes[env], result.success, float(epsilons[env]),
-                                                   losses, sps, window)
+                        row = self._finish_episode(stage, episodes[env], result.success, epsilon, losses, sps,
+                                                   window)
                         logger.log_episode(row, window.rate)
                         bar.update(1)
-                        bar.set_postfix(success=f"{window.rate:.2f}", eps=f"{epsilons[env]:.2f}", sps=f"{sps:.0f}")
+                        bar.set_postfix(success=f"{window.rate:.2f}", eps=f"{epsilon:.2f}", sps=f"{sps:.0f}")
                         if progress.episodes % config.checkpoint_every == 0:
                             logger.flush()
                             self._save("latest.pt", stage.index)
@@ -318,14 +314,6 @@ class CurriculumTrainer:
             return
         greedy = self._best_attempt(stage, greedy)
         self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger, replay)
-
-    def _epsilons(self, stage: Stage, episodes: list[_Episode]) -> np.ndarray:
-        """Each environment's epsilon for its next step: the stage's schedule, or its episode's plan's
-        :func:`~icl_policy_node.training.curriculum.exploration_floor` where that is higher."""
-        progress = self.progress
-        scheduled = epsilon_at(progress.stage_episodes, stage, self.config, progress.stage_position == 0)
-        return np.array([max(scheduled, exploration_floor(progress.plan_outcomes.get(str(e.plan_index), []),
-                                                          self.config)) for e in episodes])
 
     def _retry(self, stage: Stage, greedy: float | None) -> bool:
         """With ``stage_retries`` left, a later stage that missed ``success_threshold`` starts again
@@ -372,17 +360,16 @@ class CurriculumTrainer:
         n_step = NStepAccumulator(n_envs, self.config.n_step, self.config.gamma)
         return n_step, [self._start_episode(stage, env, first_index + env, training) for env in range(n_envs)]
 
-    def _step_all(self, episodes: list[_Episode], envs: list[int], epsilon: float | np.ndarray,
-                  n_step: NStepAccumulator, replay: ReplayBuffer | None) -> dict[int, StepResult | None]:
-        """One epsilon-greedy step of the policy network in each of ``envs`` (``epsilon``: one for
-        all, or one per environment); transitions go to ``replay`` (None: nowhere).
+    def _step_all(self, episodes: list[_Episode], envs: list[int], epsilon: float, n_step: NStepAccumulator,
+                  replay: ReplayBuffer | None) -> dict[int, StepResult | None]:
+        """One epsilon-greedy step of the policy network in each of ``envs`` (the guide's greedy one
+        where it still rolls an episode in); transitions go to ``replay`` (None: nowhere).
 
         Returns, per environment, the final step's result if its episode ended, else None.
         """
         features = np.stack([episodes[env].features for env in envs])
         tokens = np.stack([episodes[env].tokens for env in envs])
-        rows_epsilon = epsilon if np.isscalar(epsilon) else np.asarray(epsilon)[envs]
-        actions = self.learner.act(features, tokens, rows_epsilon, self.rng, self._policy_network())
+        actions = self.learner.act(features, tokens, epsilon, self.rng, self._policy_network())
         guided = [row for row, env in enumerate(envs) if episodes[env].guiding]
         if guided:
             actions[guided] = self.guide.act(self.learner, features[guided],
@@ -479,8 +466,6 @@ class CurriculumTrainer:
         progress = self.progress
         window.add(episode.start_index, success)
         progress.success_history = list(window.outcomes)
-        outcomes = progress.plan_outcomes.setdefault(str(episode.plan_index), [])
-        outcomes[:] = (outcomes + [int(success)])[-self.config.struggle_window:]
         progress.stage_episodes += 1
         progress.episodes += 1
         row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
