@@ -23,7 +23,7 @@ TINY_SIM_SEED = 2
 TINY_TRAINING: dict[str, Any] = {
     "objects": (), "stage_episodes": 2, "min_stage_episodes": 0, "pretrain_frames": 60, "pretrain_epochs": 1,
     "n_envs": 2, "learning_starts": 8, "batch_size": 8, "maxtime": 8, "checkpoint_every": 1000,
-    "final_eval_episodes": 2,
+    "final_eval_episodes": 2, "stage_retries": 0,  # seconds-long: no stage is retried
 }
 
 
@@ -50,7 +50,7 @@ def tiny_config(runs_dir: Path, encoder_file: Path, **changes: object) -> "Train
                        encoder_weights=str(encoder_file), runs_dir=str(runs_dir), exp_name="test", seed=3,
                        n_envs=4, maxtime=25, stage_episodes=40, min_stage_episodes=10, learning_starts=64,
                        batch_size=32, replay_capacity=5_000, checkpoint_every=15, epsilon_decay_fraction=0.5,
-                       success_window=20, greedy_check_every=10, final_eval_episodes=3)
+                       success_window=20, greedy_check_every=10, final_eval_episodes=3, stage_retries=0)
     return base.replace(**changes)
 
 

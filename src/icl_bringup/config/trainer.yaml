@@ -59,7 +59,7 @@
     epsilon_restart: 0.5
     epsilon_end: 0.0
     epsilon_decay_fraction: 0.2
-    guide_fraction: 0.0          # > 0: the previous stage rolls in that share of the episodes
+    guide_fraction: 0.5          # the previous stage rolls in that share of a later stage's episodes
     maxtime: 200
     n_envs: 8
     stage_episodes: 3000
@@ -68,7 +68,7 @@
     success_window: 100
     greedy_check_every: 100
     greedy_check_replay: true
-    stage_retries: 0
+    stage_retries: 2
     check_early_stop: false
     policy_network: online
     reward:

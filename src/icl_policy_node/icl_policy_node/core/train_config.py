@@ -1,7 +1,7 @@
 """The trainer's one frozen configuration (its defaults are the ROS trainer node's parameters).
 
 Two presets: ``default`` (tuned so that the four-stage paper example trains on one core of a
-2-core CPU in under 8 minutes, docs/learning.md "Speed and stability") and ``paper`` (the paper's
+2-core CPU in minutes and reliably, docs/learning.md "Speed and stability") and ``paper`` (the paper's
 values: frozen ImageNet ResNet18 at 224 px, RMSProp at 1e-4, epsilon decaying over the whole
 stage, 12 000 episodes per stage).
 """
@@ -105,7 +105,7 @@ class TrainConfig:
                                         "exits on greedy success)", low=0.0, high=1.0)
     epsilon_decay_fraction: float = parameter(0.2, "share of the stage's episode budget over which epsilon decays",
                                               low=0.0, high=1.0)
-    guide_fraction: float = parameter(0.0, "share of a later stage's training episodes in which the previous "
+    guide_fraction: float = parameter(0.5, "share of a later stage's training episodes in which the previous "
                                            "stage's kept weights, reading the previous stage's text, act until "
                                            "its subtasks are done (Jump-Start RL roll-in; 0: off)",
                                       low=0.0, high=1.0)
@@ -122,7 +122,7 @@ class TrainConfig:
     greedy_check_every: int = parameter(100, "episodes between greedy checks of the exit rule (after the "
                                              "minimum)", low=1)
     greedy_check_replay: bool = parameter(True, "the checks' transitions go to the replay buffer")
-    stage_retries: int = parameter(0, "times a later stage that ends below success_threshold starts again from "
+    stage_retries: int = parameter(2, "times a later stage that ends below success_threshold starts again from "
                                       "the previous stage's checkpoint (the best attempt is kept)", low=0)
     check_early_stop: bool = parameter(False, "a greedy check stops once it can neither pass nor beat the "
                                               "stage's best check (its episodes go to training instead)")
@@ -234,6 +234,7 @@ PRESETS: dict[str, TrainConfig] = {
         n_step=1, batch_size=64, updates_per_step=1.0, target_sync_updates=1_000, target_tau=0.0,
         bf16_updates=False, learning_rate_drop=1.0, epsilon_decay_fraction=1.0,
         stage_episodes=12_000, min_stage_episodes=12_000, epsilon_restart=0.9, reward=RewardConfig(),
+        guide_fraction=0.0, stage_retries=0,
     ),
 }
 
