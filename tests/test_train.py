@@ -353,6 +353,7 @@ def test_a_later_stage_that_misses_is_retried_from_the_previous_stage_and_keeps_
     kept, final = load_checkpoint(checkpoints / "stage2_attempt1.pt"), load_checkpoint(result.model_path)
     assert all(torch.equal(kept.model_state[k], v) for k, v in final.model_state.items())
     assert stage2["episodes"] == sum(a["episodes"] for a in stage2["earlier_attempts"]) + 30  # every attempt counted
+    assert stage2["seconds"] > sum(a["seconds"] for a in stage2["earlier_attempts"]) > 0  # and its time
     rows = [row for row in read_metrics(result.run_dir / "metrics.csv") if row["stage"] == 2]
     assert sorted({row["attempt"] for row in rows}) == [1, 2, 3]
     assert [row["stage_episode"] for row in rows if row["attempt"] == 2][0] == 1  # counts again per attempt

@@ -106,7 +106,7 @@ class Progress:
     success_history: list[bool] = field(default_factory=list)
     stage_results: list[dict[str, Any]] = field(default_factory=list)
     #: the current stage's attempts that missed the threshold and were retried (``stage_retries``):
-    #: {greedy_success, checkpoint (its kept weights), episodes, train_episodes, check_episodes}
+    #: {greedy_success, checkpoint (its kept weights), episodes, train_episodes, check_episodes, seconds}
     earlier_attempts: list[dict[str, Any]] = field(default_factory=list)
 
     @property
@@ -310,12 +310,13 @@ class CurriculumTrainer:
             greedy = best[0]
             self.learner.online.load_state_dict(best[1])
             self.learner.sync_target()
-        if self._retry(stage, greedy):
+        seconds = time.perf_counter() - stage_start
+        if self._retry(stage, greedy, seconds):
             return
         greedy = self._best_attempt(stage, greedy)
-        self._end_stage(stage, window, greedy, time.perf_counter() - stage_start, logger, replay)
+        self._end_stage(stage, window, greedy, seconds, logger, replay)
 
-    def _retry(self, stage: Stage, greedy: float | None) -> bool:
+    def _retry(self, stage: Stage, greedy: float | None, seconds: float) -> bool:
         """With ``stage_retries`` left, a later stage that missed ``success_threshold`` starts again
         from the previous stage's checkpoint (weights, target and optimizer; a new stretch of the
         run's random streams), after saving this attempt's kept weights as
@@ -328,7 +329,8 @@ class CurriculumTrainer:
         saved = self._save(f"{stage.name}_attempt{attempt}.pt", stage.index)
         progress.earlier_attempts.append({"greedy_success": greedy, "checkpoint": saved.name,
                                           "episodes": progress.stage_played, "train_episodes": progress.stage_episodes,
-                                          "check_episodes": progress.stage_check_episodes})
+                                          "check_episodes": progress.stage_check_episodes,
+                                          "seconds": round(seconds, 1)})
         previous_stage = self.stages[progress.stage_position - 1].name
         LOG.info("%s: attempt %d missed %.2f (best check %s); retrying from %s.pt", stage.name, attempt,
                  config.success_threshold, greedy, previous_stage)
@@ -495,7 +497,8 @@ class CurriculumTrainer:
                   "check_episodes": progress.stage_check_episodes + sum(a["check_episodes"] for a in earlier),
                   "attempts": len(earlier) + 1, "earlier_attempts": list(earlier),
                   "train_success_rate": window.rate, "greedy_success_rate": greedy, "env_steps": progress.env_steps,
-                  "seconds": round(seconds, 1), "n_actions": stage.n_actions}
+                  "seconds": round(seconds + sum(a.get("seconds", 0.0) for a in earlier), 1),
+                  "n_actions": stage.n_actions}
         LOG.info("finished %s: %s", stage.name, json.dumps(result))
         progress.stage_results.append(result)
         progress.stage_position += 1
