@@ -2,6 +2,8 @@
 loss, the trainer's updates, and the memory surviving a resumed run."""
 from __future__ import annotations
 
+import shutil
+
 from pathlib import Path
 
 import numpy as np
@@ -142,7 +144,7 @@ def test_later_stages_distil_the_kept_q_values_of_earlier_ones_and_a_resume_keep
         assert all(row.tobytes() in stage1_tokens for row in rehearsal.tokens)
         assert rehearsal.allowed[:, :3].all() and not rehearsal.allowed[:, 3:].any()
     # a resumed run (its checkpoint in stage 2) rehearses the same kept stage-1 rows
-    (run.run_dir / "checkpoints" / "stage1.pt").replace(run.run_dir / "checkpoints" / "latest.pt")
+    shutil.copy(run.run_dir / "checkpoints" / "stage1.pt", run.run_dir / "checkpoints" / "latest.pt")
     updates.clear()
     resume_run(run.run_dir, show_progress=False)
     assert updates and all(rehearsal is not None for _, rehearsal in updates)

@@ -23,7 +23,8 @@ from policy_fixtures import tiny_config
 #: Four-subtask instructions over two objects and receptacles; bread:fridge is the pair held out.
 PAIRS = (("bread", "fridge"), ("bread", "table"), ("vase", "fridge"), ("vase", "table"))
 #: The tiny run's (object initial, length, success) per episode with learning off (learning_starts
-#: beyond the run), recorded with the trainer before layouts and instruction sets were added.
+#: beyond the run), recorded with the trainer before layouts and instruction sets were added (and
+#: without the guide, whose draw per training episode is part of the stream).
 UNCHANGED_EPISODES = ("v3s b5s b3s v9s v5s v4s b3s b15s v5s b4s v25. v25. v25. b3s v4s v25. v25. v2s v12s b2s b1. "
                       "b1. v11. v13. b17s v8. b13s v25. b21. v1. b19. v1. v25. b25. v9. b25. b25. v25. b25. b25. ")
 
@@ -158,7 +159,8 @@ def test_the_cli_refuses_a_bad_layout_range_with_exit_status_2(capsys: pytest.Ca
 
 @pytest.mark.slow
 def test_a_single_layout_run_samples_as_it_did_before(tmp_path: Path, encoder_file: Path) -> None:
-    result = start_run(tiny_config(tmp_path, encoder_file, learning_starts=10**6, final_eval_episodes=0),
+    result = start_run(tiny_config(tmp_path, encoder_file, learning_starts=10**6, final_eval_episodes=0,
+                                   guide_fraction=0.0),
                        show_progress=False, run_dir=tmp_path / "run")
     rows = read_metrics(result.run_dir / "metrics.csv")
     episodes = "".join(f"{row['object'][0]}{row['length']:.0f}{'s' if row['success'] else '.'} " for row in rows)

@@ -41,7 +41,8 @@ def test_curriculum_training_beats_a_random_policy(tmp_path: Path) -> None:
                          encoder_weights=str(encoder_path), runs_dir=str(tmp_path / "runs"), seed=1, n_envs=4,
                          maxtime=30, stage_episodes=400, min_stage_episodes=50, learning_starts=200, batch_size=64,
                          updates_per_step=0.5, target_sync_updates=100, replay_capacity=20_000, checkpoint_every=100,
-                         epsilon_decay_fraction=0.4, guide_fraction=0.0, stage_retries=0)  # as its margin was measured
+                         epsilon_decay_fraction=0.4, guide_fraction=0.0, stage_retries=0,  # as its margin was measured
+                         final_eval_episodes=0)  # evaluated below
     result = start_run(config, show_progress=False)
     report = evaluate(result.model_path, episodes=60, poses="heldout")
     baseline = random_success(config, encoder_path)

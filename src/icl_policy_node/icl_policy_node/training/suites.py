@@ -55,7 +55,7 @@ BUDGETS: dict[str, Budget] = {b.name: b for b in (
     Budget("quick", {"layout": "tiny", "image_size": 64, "pretrain_frames": 60, "pretrain_epochs": 1,
                      "stage_episodes": 6, "min_stage_episodes": 0, "n_envs": 2, "learning_starts": 8, "batch_size": 8,
                      "maxtime": 25, "replay_capacity": 2_000, "checkpoint_every": 1_000, "success_window": 4,
-                     "greedy_check_every": 4, "stage_retries": 0}, 10, 20.0,
+                     "greedy_check_every": 4, "stage_retries": 0, "final_eval_episodes": 10}, 10, 20.0,
            "pipeline check only: tiny layout, 6 episodes per stage, 10 evaluation episodes; no evidence"),
     Budget("standard", {"stage_episodes": _DEFAULT.stage_episodes, "min_stage_episodes": _DEFAULT.min_stage_episodes},
            200, 3_600.0, "the default preset's budget: up to 3,000 episodes per stage, 200 evaluation episodes"),
