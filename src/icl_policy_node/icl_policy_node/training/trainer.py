@@ -177,12 +177,15 @@ class CurriculumTrainer:
         self._session_start = time.perf_counter()
         self._wall_at_start = 0.0
 
+    def _q_network(self, n_actions: int) -> torch.nn.Module:
+        """A freshly initialised MDQN of ``n_actions`` actions, shaped by the run's config."""
+        return build_q_network(self.encoder.feature_dim, self.vocabulary.embedding_matrix(), n_actions,
+                               self.config.lstm_hidden, self.config.hidden_sizes)
+
     def _new_learner(self, n_actions: int) -> DQNLearner:
         """A learner with a freshly initialised MDQN of ``n_actions`` actions."""
         config = self.config
-        network = build_q_network(self.encoder.feature_dim, self.vocabulary.embedding_matrix(), n_actions,
-                                  config.lstm_hidden, config.hidden_sizes)
-        return DQNLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
+        return DQNLearner(self._q_network(n_actions), config.optimizer, config.learning_rate, config.grad_clip,
                           config.target_sync_updates, target_tau=config.target_tau, device=self.device,
                           bf16=config.bf16_updates)
 
@@ -241,14 +244,14 @@ class CurriculumTrainer:
             return None
         previous = self.stages[position - 1]
         checkpoint = load_checkpoint(self.checkpoint_dir / f"{previous.name}.pt", map_location=self.device)
-        network = build_q_network(self.encoder.feature_dim, self.vocabulary.embedding_matrix(), checkpoint.n_actions,
-                                  self.config.lstm_hidden, self.config.hidden_sizes)
+        network = self._q_network(checkpoint.n_actions)
         network.load_state_dict(checkpoint.model_state)
         allowed = np.zeros(checkpoint.n_actions, dtype=bool)
         allowed[list(previous.action_ids)] = True
-        tokens = np.stack([self.vocabulary.encode(plan.stage(previous.index).model_text, self.config.max_tokens)
-                           for plan in stage.plans])
-        return StageGuide(network.to(self.device).eval(), allowed, previous.index + 1, tokens)
+        # plan i of every stage is the first subtasks of the same instruction, so the previous
+        # stage's tokens of plan i are its text for this stage's plan i
+        return StageGuide(network.to(self.device).eval(), allowed, previous.index + 1,
+                          self.stage_tokens[position - 1])
 
     def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
         config, progress, n_envs = self.config, self.progress, self.backend.n_envs
