@@ -137,6 +137,9 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "reward.stage_rewards=5,nan"], "must be numbers in"),
     (["--set", "reward.step_penalty=1e400"], "must be numbers in"),
     (["--set", "reward.bonus=1"], "KEY one of"),
+    (["--set", "guide_fraction=half"], "bad value for guide_fraction"),
+    (["--set", "guide_fraction=nan"], "guide_fraction must be in [0, 1], got nan"),
+    (["--set", "stage_retries=1e9999"], "stage_retries"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
@@ -184,6 +187,9 @@ def test_config_rejects_bad_values() -> None:
         TrainConfig.from_dict({"colour": "red"})
     with pytest.raises(ConfigError, match="final_eval_episodes"):
         TrainConfig(final_eval_episodes=-1)
+    for bad in (1.5, -0.1, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="guide_fraction must be in \\[0, 1\\]"):
+            TrainConfig(guide_fraction=bad)
 
 
 @pytest.mark.slow
