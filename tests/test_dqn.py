@@ -173,12 +173,40 @@ def test_polyak_target_follows_every_update_and_never_hard_syncs() -> None:
     assert not torch.equal(learner.target.value.weight, learner.online.value.weight)
 
 
-def test_bf16_updates_give_nearly_the_float32_loss_and_float32_weights() -> None:
+def test_bf16_updates_give_nearly_the_float32_loss_and_float32_weights(monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training import dqn as dqn_module
+
+    # as on a CPU with AMX / AVX-512 BF16 (elsewhere autocast is emulated, but gives the same numbers):
+    # the instruction LSTM, which oneDNN cannot run in bfloat16 on AVX2-only CPUs, stays float32
+    monkeypatch.setattr(dqn_module, "native_bfloat16", lambda device: True)
     batch = make_batch(64)
     exact = make_learner().td_loss(batch)
     learner = make_learner(bf16=True)
+    assert learner.bf16
     approximate = learner.td_loss(batch)
     assert approximate.dtype == torch.float32
+    assert approximate.item() != exact.item()  # it did run in bfloat16
     assert approximate.item() == pytest.approx(exact.item(), rel=0.05)
     learner.update(batch)
     assert all(p.dtype == torch.float32 for p in learner.online.parameters())
+
+
+def test_bf16_updates_run_in_float32_where_the_device_has_no_native_bfloat16(monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training import dqn as dqn_module
+
+    monkeypatch.setattr(dqn_module, "native_bfloat16", lambda device: False)  # an AVX2-only CPU: 8x slower
+    batch = make_batch(64)
+    learner = make_learner(bf16=True)
+    assert not learner.bf16
+    assert learner.td_loss(batch).item() == make_learner().td_loss(batch).item()  # exactly float32
+
+
+def test_the_mdqn_runs_under_bfloat16_autocast_on_any_cpu() -> None:
+    learner = make_learner()
+    features = torch.randn(4, FEATURE_DIM)
+    tokens = torch.tensor([[1, 2, 3, 0, 0], [4, 5, 0, 0, 0], [1, 2, 3, 0, 0], [6, 7, 8, 9, 2]])
+    exact = learner.online(features, tokens)
+    with torch.autocast("cpu", torch.bfloat16):
+        approximate = learner.online(features, tokens)
+    assert approximate.dtype == torch.float32
+    torch.testing.assert_close(approximate, exact, rtol=0.05, atol=0.05)

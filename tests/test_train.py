@@ -140,6 +140,7 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "guide_fraction=half"], "bad value for guide_fraction"),
     (["--set", "guide_fraction=nan"], "guide_fraction must be in [0, 1], got nan"),
     (["--set", "stage_retries=1e9999"], "stage_retries"),
+    (["--set", "guide_loop_guard=sometimes"], "bad value for guide_loop_guard"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
@@ -373,12 +374,15 @@ def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_ha
     from icl_policy_node.training.guide import StageGuide
 
     calls: list[tuple[int, bool, list[str]]] = []
+    guard_kinds: set[str] = set()
     in_check = [False]
     honest_act, honest_check = StageGuide.act, trainer_module.CurriculumTrainer._greedy_success
 
-    def act(self: StageGuide, learner: DQNLearner, features: object, plan_indices: list[int]) -> object:
-        actions = honest_act(self, learner, features, plan_indices)
+    def act(self: StageGuide, learner: DQNLearner, features: object, plan_indices: list[int],
+            guards: list[object]) -> object:
+        actions = honest_act(self, learner, features, plan_indices, guards)
         calls.append((self.subtasks, in_check[0], [int(a) for a in actions]))
+        guard_kinds.update(type(guard).__name__ for guard in guards)
         return actions
 
     def check(self: object, *args: object) -> float:
@@ -390,9 +394,10 @@ def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_ha
 
     monkeypatch.setattr(StageGuide, "act", act)
     monkeypatch.setattr(trainer_module.CurriculumTrainer, "_greedy_success", check)
-    config = tiny_config(tmp_path, encoder_file, guide_fraction=0.5)
+    config = tiny_config(tmp_path, encoder_file, guide_fraction=0.5, guide_loop_guard=True)
     result = start_run(config, show_progress=False)
     rows = read_metrics(result.run_dir / "metrics.csv")
+    assert guard_kinds == {"LoopGuard"}  # every guided episode acts through its own guard
     assert not any(row["guided"] for row in rows if row["stage"] == 1)  # stage 1 has no previous stage
     stage2 = [row["guided"] for row in rows if row["stage"] == 2]
     assert 0 < sum(stage2) < len(stage2)  # about half of them
@@ -410,6 +415,26 @@ def test_a_guide_acts_greedily_over_its_own_actions_and_hands_over_after_its_sub
             return np.array([[1.0, 2.0, 0.5, 9.0], [3.0, 0.0, 0.0, 9.0]])  # action 3: not the guide's
 
     guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, np.array([[1, 2], [3, 4]]))
-    assert list(guide.act(Learner(), np.zeros((2, 4)), [1, 0])) == [1, 0]
+    assert list(guide.act(Learner(), np.zeros((2, 4)), [1, 0], [None, None])) == [1, 0]
     assert not guide.hands_over({"subtask_index": 1}) and guide.hands_over({"subtask_index": 2})
     assert not guide.hands_over({"interrupted": True})  # a step the backend could not finish
+
+
+def test_a_guide_with_a_loop_guard_tries_its_next_best_action_on_a_view_it_saw_and_never_a_foreign_one() -> None:
+    import numpy as np
+
+    from icl_policy_node.core.loop_guard import LoopGuard
+    from icl_policy_node.training.guide import StageGuide
+
+    class Learner:
+        def q_values(self, features: object, tokens: np.ndarray, network: object) -> np.ndarray:
+            return np.array([[1.0, 2.0, 0.5, 9.0]])  # action 3: not the guide's
+
+    guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, np.array([[1, 2]]))
+    view, other_view, guard = np.zeros((1, 4)), np.ones((1, 4)), LoopGuard()
+    chosen = [int(guide.act(Learner(), view, [0], [guard])[0]) for _ in range(4)]
+    assert chosen == [1, 0, 2, 1]  # best, then the untried ones by value, then the least tried (better-valued)
+    assert int(guide.act(Learner(), other_view, [0], [guard])[0]) == 1  # a new view: plain greedy
+    assert guard.overrides == 2
+    # without a guard the same view gets the same greedy action every time (the loop)
+    assert {int(guide.act(Learner(), view, [0], [None])[0]) for _ in range(3)} == {1}

@@ -36,3 +36,14 @@ def resolve_device(name: str) -> torch.device:
                               f"available: {', '.join(['auto'] + available_devices())}")
         return torch.device(name)
     raise DeviceError(f"unknown device {name!r}; use one of: {', '.join(DEVICES)} (or cuda:N)")
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 matrix multiplies natively: a CUDA GPU that supports them,
+    or a CPU whose oneDNN has bfloat16 kernels (AVX-512 BF16 / AMX). On other CPUs (AVX2 only)
+    bfloat16 autocast is emulated and measured 8x slower than float32 (docs/learning.md)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    return False

@@ -51,10 +51,16 @@ class MultimodalQNetwork(nn.Module):
         return self.advantage.out_features
 
     def encode_text(self, tokens: torch.Tensor) -> torch.Tensor:
-        """E_text: the LSTM's last hidden state over the non-padding tokens (B x T int64 -> B x hidden)."""
+        """E_text: the LSTM's last hidden state over the non-padding tokens (B x T int64 -> B x hidden).
+
+        Always float32, even under (bfloat16) autocast: oneDNN has no bfloat16 LSTM on CPUs without
+        AVX-512 BF16 / AMX (it fails to build the primitive), and the LSTM runs once per distinct
+        instruction, so it costs next to nothing either way.
+        """
         lengths = (tokens != PAD_ID).sum(dim=1).clamp(min=1).cpu()
-        packed = pack_padded_sequence(self.embedding(tokens), lengths, batch_first=True, enforce_sorted=False)
-        _, (hidden, _) = self.lstm(packed)
+        with torch.autocast(tokens.device.type, enabled=False):
+            packed = pack_padded_sequence(self.embedding(tokens), lengths, batch_first=True, enforce_sorted=False)
+            _, (hidden, _) = self.lstm(packed)
         return hidden[-1]
 
     def text_features(self, tokens: torch.Tensor) -> torch.Tensor:

@@ -95,8 +95,9 @@ class TrainConfig:
                                                "Q-values by distillation (0: none; against forgetting)",
                                           low=0.0, high=0.9)
     rehearsal_capacity: int = parameter(20_000, "states kept from each finished stage for rehearsal", low=1)
-    bf16_updates: bool = parameter(True, "the update's forward passes under bfloat16 autocast (AMX / tensor "
-                                         "cores)")
+    bf16_updates: bool = parameter(True, "the update's forward passes under bfloat16 autocast where the "
+                                         "device has native bfloat16 (AMX / AVX-512 BF16 / CUDA), float32 "
+                                         "elsewhere")
     # exploration and episodes
     epsilon_start: float = parameter(0.9, "epsilon at the start of the first stage", low=0.0, high=1.0)
     epsilon_restart: float = parameter(0.5, "epsilon at the start of every later stage (it starts from trained "
@@ -109,6 +110,9 @@ class TrainConfig:
                                            "stage's kept weights, reading the previous stage's text, act until "
                                            "its subtasks are done (Jump-Start RL roll-in; 0: off)",
                                       low=0.0, high=1.0)
+    guide_loop_guard: bool = parameter(False, "the guide acts through a loop guard (a view it saw before in the "
+                                              "episode gets its best action not yet tried there), so a guide that "
+                                              "loops in a kitchen it does not know still hands over")
     maxtime: int = parameter(200, "steps per episode before it is cut off", low=1)
     n_envs: int = parameter(8, "environments stepped together (inprocess backend)", low=1)
     # curriculum: a stage ends after its budget, or when the success of the greedy policy over

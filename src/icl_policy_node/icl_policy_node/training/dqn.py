@@ -4,7 +4,9 @@ every ``target_sync_updates`` updates or Polyak-averaged after every update (``t
 The discount is per transition (it comes with the n-step transitions of the replay buffer). The
 networks live on ``device``; minibatches come as numpy arrays and are moved there per update.
 With ``bf16`` the update's forward passes run under bfloat16 autocast (AMX/tensor-core matrix
-multiplies; weights, gradients, optimizer state and the loss stay float32); acting is float32.
+multiplies; weights, gradients, optimizer state and the loss stay float32) where the device
+computes bfloat16 natively (:func:`~icl_policy_node.core.devices.native_bfloat16`), in float32
+elsewhere; acting is float32.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from icl_policy_node.core.devices import native_bfloat16
 from icl_policy_node.core.train_config import OPTIMIZERS
 from icl_policy_node.core.model import MultimodalQNetwork, make_target
 from icl_policy_node.training.replay_buffer import Batch, RehearsalBatch
@@ -61,7 +64,7 @@ class DQNLearner:
         self.grad_clip = grad_clip
         self.target_sync_updates = target_sync_updates
         self.target_tau = target_tau
-        self.bf16 = bf16
+        self.bf16 = bf16 and native_bfloat16(self.device)  # autocast where it is fast, never emulated
         self.updates = 0
         self.target = make_target(online)
         self.optimizer = make_optimizer(optimizer, online.parameters(), learning_rate)

@@ -8,7 +8,9 @@ the fridge"), until the previous stage's subtasks are done; then the stage's own
 policy takes over. Every transition is stored with the stage's own text, so the learner trains
 off-policy on states it could not yet reach by itself: the holding-the-bowl-at-the-fridge states
 of an object whose carrying it has not learned under the new text. Greedy checks, evaluations and
-the weights a stage keeps are never guided.
+the weights a stage keeps are never guided. With ``guide_loop_guard`` each guided episode has its
+own :class:`~icl_policy_node.core.loop_guard.LoopGuard`, so a guide that would loop (a greedy
+stage-1 policy in a generated kitchen) tries something else on a view it has seen.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.training.dqn import DQNLearner
 
 
@@ -30,10 +33,17 @@ class StageGuide:
     subtasks: int  # the previous stage's subtask count: the guide hands over once they are done
     tokens: np.ndarray  # (plans of the stage, max_tokens): each plan's previous-stage text
 
-    def act(self, learner: DQNLearner, features: np.ndarray, plan_indices: list[int]) -> np.ndarray:
-        """The guide's greedy actions for N states of episodes of the stage's ``plan_indices``."""
+    def act(self, learner: DQNLearner, features: np.ndarray, plan_indices: list[int],
+            guards: list[LoopGuard | None]) -> np.ndarray:
+        """The guide's actions for N states of episodes of the stage's ``plan_indices``: greedy, or
+        through the episode's loop guard where it has one."""
         q = learner.q_values(features, self.tokens[plan_indices], self.network)
-        return np.where(self.allowed, q, -np.inf).argmax(axis=1)
+        actions = np.where(self.allowed, q, -np.inf).argmax(axis=1)
+        allowed_ids = np.flatnonzero(self.allowed).tolist()
+        for row, guard in enumerate(guards):
+            if guard is not None:
+                actions[row] = guard.choose(features[row], q[row], allowed_ids)
+        return actions
 
     def hands_over(self, info: dict[str, Any]) -> bool:
         """Whether a step's ``info`` says the previous stage's subtasks are all done."""

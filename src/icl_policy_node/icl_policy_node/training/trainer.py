@@ -44,6 +44,7 @@ from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
                                                   stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.training.guide import StageGuide
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
@@ -134,6 +135,7 @@ class _Episode:
     features: np.ndarray
     guided: bool = False  # the previous stage rolled it in (``guide_fraction``)
     guiding: bool = False  # the guide still acts
+    guide_guard: LoopGuard | None = None  # the guide's loop guard (``guide_loop_guard``)
     steps: int = 0
     total_reward: float = 0.0
 
@@ -190,6 +192,11 @@ class CurriculumTrainer:
                           bf16=config.bf16_updates)
 
     @property
+    def update_precision(self) -> str:
+        """``bfloat16`` where ``bf16_updates`` found native bfloat16 on the device, else ``float32``."""
+        return "bfloat16" if self.learner.bf16 else "float32"
+
+    @property
     def rehearsal_path(self) -> Path:
         """Where the transitions kept for rehearsal are saved (with ``rehearsal_fraction`` > 0)."""
         return self.run_dir / "rehearsal.npz"
@@ -216,7 +223,8 @@ class CurriculumTrainer:
 
     def train(self) -> list[dict[str, Any]]:
         """Train every remaining stage; returns one summary dict per stage."""
-        LOG.info("training %s in %d stage(s); config:\n%s", self.plan.text, len(self.stages), self.config.to_json())
+        LOG.info("training %s in %d stage(s); updates in %s; config:\n%s", self.plan.text, len(self.stages),
+                 self.update_precision, self.config.to_json())
         self._session_start = time.perf_counter()
         logger = MetricsLogger(self.run_dir, self._resumed_after)
         try:
@@ -235,7 +243,9 @@ class CurriculumTrainer:
         features, _ = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
         tokens = self.stage_tokens[self.progress.stage_position][plan_index]
         guided = training and self.guide is not None and bool(self.rng.random() < self.config.guide_fraction)
-        return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided)
+        guard = LoopGuard() if guided and self.config.guide_loop_guard else None
+        return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided,
+                        guard)
 
     def _stage_guide(self, stage: Stage) -> StageGuide | None:
         """The guide of a later stage (``guide_fraction`` > 0): the previous stage's checkpoint, frozen."""
@@ -378,7 +388,8 @@ class CurriculumTrainer:
         guided = [row for row, env in enumerate(envs) if episodes[env].guiding]
         if guided:
             actions[guided] = self.guide.act(self.learner, features[guided],
-                                             [episodes[envs[row]].plan_index for row in guided])
+                                             [episodes[envs[row]].plan_index for row in guided],
+                                             [episodes[envs[row]].guide_guard for row in guided])
         ended: dict[int, StepResult | None] = {}
         transitions = []
         for row, env in enumerate(envs):

@@ -58,13 +58,16 @@ class RunResult:
     seconds: float
     #: every stage's text on the final model: {stage, text, episodes, success_rate, spl, mean_length, per_object}
     final_evaluations: list[dict[str, Any]]
+    #: what the updates ran in: bfloat16 (``bf16_updates`` on a device with native bfloat16) or float32
+    update_precision: str = "float32"
 
     def summary(self) -> dict[str, Any]:
         """What ``summary.json`` and ``icl train`` report."""
         return {"run_dir": str(self.run_dir), "model": str(self.model_path), "seconds": round(self.seconds, 1),
                 "train_episodes": sum(stage["train_episodes"] for stage in self.stages),
                 "check_episodes": sum(stage["check_episodes"] for stage in self.stages),
-                "stages": self.stages, "final_model_by_stage": self.final_evaluations}
+                "update_precision": self.update_precision, "stages": self.stages,
+                "final_model_by_stage": self.final_evaluations}
 
 
 def run_name(config: TrainConfig, unix_time: int | None = None) -> str:
@@ -118,7 +121,7 @@ def _run(trainer: CurriculumTrainer, backend: EnvBackend, started: float) -> Run
     model_path = trainer.checkpoint_dir / "model.pt"
     LOG.info("evaluating every stage's text on the final model (%d episodes each)", trainer.config.final_eval_episodes)
     result = RunResult(trainer.run_dir, model_path, stages, time.perf_counter() - started,
-                       evaluate_every_stage(model_path, trainer.config))
+                       evaluate_every_stage(model_path, trainer.config), trainer.update_precision)
     write_text_atomically(trainer.run_dir / SUMMARY_FILE, json.dumps(result.summary(), indent=2))
     return result
 
