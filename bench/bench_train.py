@@ -8,6 +8,10 @@
   one float32 online forward over s and s' with autograd through both halves, ``unique(dim=0)``)
   against ``default`` (the preset's batch and update: one graph for Q(s, .) only, row-hash unique,
   bfloat16 autocast, Polyak target), in rounds that alternate the two; medians.
+* ``update_precision``: the default preset's update at its batch in float32 against bfloat16
+  autocast forced on (``native_bfloat16`` says whether this CPU has bfloat16 kernels; the trainer
+  uses bfloat16 only where it does), and ``update_threads``: the default update with one torch
+  thread against one per CPU; both in alternating rounds, medians.
 * ``learning`` (``--learning EPISODES``): env steps per second of a stage-1 run ("find the bread",
   no greedy checks) that learns, with the previous preset and update against the default preset.
 * ``stages`` (``--stages``): wall time until each stage of the paper's example reaches greedy
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -34,6 +39,7 @@ from torch.nn import functional as F
 
 from icl_bringup.core.bench import Figure, load_average, write_result
 from icl_instruction_node.core.parser import parse_instruction
+from icl_policy_node.core.devices import native_bfloat16
 from icl_policy_node.core.encoders import SimCNN, build_encoder
 from icl_policy_node.core.model import MultimodalQNetwork, build_q_network
 from icl_policy_node.core.train_config import TrainConfig, preset
@@ -61,7 +67,8 @@ def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step:
         for env, action in enumerate(row):
             result = backend.step(env, int(action))
             if encode_every_step:
-                backend.cache.encoder.encode(np.array(backend.world.render_state(backend.episodes[env].state))[None])
+                world = backend.layouts[backend.layout].world
+                backend.encoder.encode(np.array(world.render_state(backend.episodes[env].state))[None])
             if result.terminated:
                 backend.reset(env, plan, env)
     return actions.size / (time.perf_counter() - start)
@@ -119,20 +126,35 @@ def make_learner(config: TrainConfig, previous: bool) -> DQNLearner:
 
 def update_rates(configs: dict[str, tuple[TrainConfig, bool]], updates: int, rounds: int) -> dict[str, float]:
     """Median updates/s per case over ``rounds`` alternating rounds of ``updates`` updates each."""
+    return time_updates({name: (make_learner(config, previous), config.batch_size, 1)
+                         for name, (config, previous) in configs.items()}, updates, rounds)
+
+
+def time_updates(cases: dict[str, tuple[DQNLearner, int, int]], updates: int, rounds: int) -> dict[str, float]:
+    """Median updates/s per case (learner, batch size, torch threads) over alternating rounds."""
     rng = np.random.default_rng(0)
-    cases = {name: (make_learner(config, previous), [random_batch(rng, config.batch_size) for _ in range(4)])
-             for name, (config, previous) in configs.items()}
+    batches = {name: [random_batch(rng, size) for _ in range(4)] for name, (_, size, _) in cases.items()}
     times: dict[str, list[float]] = {name: [] for name in cases}
-    for name, (learner, batches) in cases.items():  # warm-up (allocations, oneDNN primitives)
-        for batch in batches * 3:
-            learner.update(batch)
-    for _ in range(rounds):
-        for name, (learner, batches) in cases.items():
-            start = time.perf_counter()
-            for index in range(updates):
-                learner.update(batches[index % len(batches)])
-            times[name].append(updates / (time.perf_counter() - start))
+    threads = torch.get_num_threads()
+    try:
+        for warm_up in (True,) + (False,) * rounds:  # warm-up: allocations, oneDNN primitives
+            for name, (learner, _, case_threads) in cases.items():
+                torch.set_num_threads(case_threads)
+                start = time.perf_counter()
+                for batch in batches[name] * 3 if warm_up else (batches[name][i % 4] for i in range(updates)):
+                    learner.update(batch)
+                if not warm_up:
+                    times[name].append(updates / (time.perf_counter() - start))
+    finally:
+        torch.set_num_threads(threads)
     return {name: statistics.median(rates) for name, rates in times.items()}
+
+
+def forced_precision_learner(config: TrainConfig, bf16: bool) -> DQNLearner:
+    """The default update with bfloat16 autocast forced on or off, whatever this CPU has."""
+    learner = make_learner(config, previous=False)
+    learner.bf16 = bf16
+    return learner
 
 
 def learning_rate_case(config: TrainConfig, previous: bool, episodes: int, folder: Path) -> dict[str, float]:
@@ -164,8 +186,8 @@ def stages_case(config: TrainConfig, previous: bool, folder: Path, pretrain_seco
     return {"run_dir": str(result.run_dir), "wall_s": round(elapsed, 1), "stages": stages}
 
 
-def main() -> None:
-    """Run the cases and write the JSON."""
+def main(argv: list[str] | None = None) -> int:
+    """Run the cases and write the JSON; 0, or exit 2 naming a bad flag."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="vector steps per env case (x 8 environments)")
     parser.add_argument("--updates", type=int, default=20, help="updates per round of an update case")
@@ -174,7 +196,13 @@ def main() -> None:
                         help="also time a learning stage-1 run of EPISODES episodes each way")
     parser.add_argument("--stages", action="store_true", help="also time full runs of the paper's example each way")
     parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args()
+    parser.add_argument("--output", type=Path, default=RESULT, help="where the JSON goes")
+    args = parser.parse_args(argv)
+    for flag in ("steps", "updates", "rounds", "threads"):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag} must be >= 1, got {getattr(args, flag)}")
+    if args.learning < 0:
+        parser.error(f"--learning must be >= 0 episodes, got {args.learning}")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     default = preset("default").replace(torch_threads=args.threads, device="cpu")
@@ -190,7 +218,7 @@ def main() -> None:
     uncached = step_rate(backend, actions, encode_every_step=True)
     backend.close()
     result["env_steps_per_s"] = {"cached": round(cached), "render_encode": round(uncached),
-                                 "speedup": round(cached / uncached, 1), "distinct_states": len(backend.cache),
+                                 "speedup": round(cached / uncached, 1), "distinct_states": backend.cache_states()[backend.layout],
                                  "load_before_after": [load, load_average()]}
     load = load_average()
     rates = update_rates({"previous": (previous, True), "default": (default, False)}, args.updates, args.rounds)
@@ -201,6 +229,22 @@ def main() -> None:
                                            round(rates["default"] * default.batch_size)],
         "speedup_samples": round(rates["default"] * default.batch_size / (rates["previous"] * previous.batch_size), 2),
         "load_before_after": [load, load_average()]}
+    load = load_average()
+    rates = time_updates({"float32": (forced_precision_learner(default, False), default.batch_size, args.threads),
+                          "bfloat16": (forced_precision_learner(default, True), default.batch_size, args.threads)},
+                         args.updates, args.rounds)
+    result["update_precision"] = {
+        "native_bfloat16": native_bfloat16(torch.device("cpu")), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "batch": default.batch_size, "samples_per_s": {name: round(rate * default.batch_size) for name, rate in rates.items()},
+        "trainer_uses": "bfloat16" if native_bfloat16(torch.device("cpu")) else "float32",
+        "load_before_after": [load, load_average()]}
+    load = load_average()
+    cpus = os.cpu_count() or 1
+    rates = time_updates({"1": (make_learner(default, False), default.batch_size, 1),
+                          str(cpus): (make_learner(default, False), default.batch_size, cpus)}, args.updates, args.rounds)
+    result["update_threads"] = {"updates_per_s": {threads: round(rate, 1) for threads, rate in rates.items()},
+                                "speedup": round(rates[str(cpus)] / rates["1"], 2),
+                                "load_before_after": [load, load_average()]}
     with tempfile.TemporaryDirectory() as folder:
         encoder_path = Path(folder) / "encoder_sim.pt"
         started = time.perf_counter()
@@ -225,10 +269,17 @@ def main() -> None:
     headline = [Figure("env steps/s with the feature cache", result["env_steps_per_s"]["cached"], "steps/s",
                        "rendering + encoding every step", result["env_steps_per_s"]["render_encode"]),
                 Figure("DQN update samples/s, default preset", updates["samples_per_s_previous_default"][1],
-                       "samples/s", "the previous default's update", updates["samples_per_s_previous_default"][0])]
-    write_result(RESULT, result, headline)
+                       "samples/s", "the previous default's update", updates["samples_per_s_previous_default"][0]),
+                Figure("DQN update samples/s, float32 at the default batch",
+                       result["update_precision"]["samples_per_s"]["float32"], "samples/s",
+                       "bfloat16 autocast (native: %s)" % result["update_precision"]["native_bfloat16"],
+                       result["update_precision"]["samples_per_s"]["bfloat16"]),
+                Figure(f"DQN updates/s with {cpus} torch threads", result["update_threads"]["updates_per_s"][str(cpus)],
+                       "updates/s", "one thread", result["update_threads"]["updates_per_s"]["1"])]
+    write_result(args.output, result, headline)
     print(json.dumps(result, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -28,7 +28,15 @@ from icl_common.core.processes import ros_environment, stop_process
 from icl_common.ros.nodes import ContextNode
 from icl_sim_node.core.sim_state import SimState
 
-_domain_ids = itertools.count(1 + os.getpid() % 40)
+#: ROS domain ids the tests use: 1..100 (ROS 2's docs keep ids above 101 for fear of Linux's
+#: ephemeral ports; 0 is left to users).
+_DOMAINS = 100
+#: Under pytest-xdist each worker (``gw0``, ``gw1``, ...) walks its own block of ids, so two tests
+#: running at once never share a domain; a serial run has the whole range.
+_WORKERS = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0) % _WORKERS
+_BLOCK = _DOMAINS // _WORKERS
+_domain_ids = itertools.count(os.getpid() % _BLOCK)
 
 
 def resolved(name: str, namespace: str = "/") -> str:
@@ -40,8 +48,9 @@ def resolved(name: str, namespace: str = "/") -> str:
 
 
 def next_domain_id() -> int:
-    """A ROS domain id that no other test in this run uses (1..100)."""
-    return 1 + (next(_domain_ids) - 1) % 100
+    """A ROS domain id (1..100) that no other test of this run uses at the same time: the next one of
+    this worker's block."""
+    return 1 + _WORKER * _BLOCK + next(_domain_ids) % _BLOCK
 
 
 class NodeProcess:

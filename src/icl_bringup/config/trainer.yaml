@@ -60,6 +60,7 @@
     epsilon_end: 0.0
     epsilon_decay_fraction: 0.2
     guide_fraction: 0.5          # the previous stage rolls in that share of a later stage's episodes
+    guide_loop_guard: false      # the guide acts through a loop guard (tries another action on a view it saw)
     maxtime: 200
     n_envs: 8
     stage_episodes: 3000

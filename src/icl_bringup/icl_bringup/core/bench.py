@@ -53,7 +53,19 @@ class Figure:
 def machine_info() -> dict[str, Any]:
     """What ran the benchmark: platform, Python, CPUs and the 1-minute load average at the end."""
     return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "load_average_1min": load_average()}
+            "cpu_model": _cpu_model(), "load_average_1min": load_average()}
+
+
+def _cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; the platform's processor string elsewhere)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("model name"):
+                    return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor()
 
 
 def load_average() -> float:
