@@ -318,7 +318,8 @@ def test_a_frame_before_its_document_is_decided_early_once_and_the_document_only
         published = capture_publishers(node)
         acts: list[int] = []
         policy = node.watcher.policy
-        policy.act = lambda image, plan: (acts.append(int(image[0, 0, 0])), Policy.act(policy, image, plan))[1]
+        policy.act = lambda image, plan, history=None: (acts.append(int(image[0, 0, 0])),
+                                                        Policy.act(policy, image, plan, history=history))[1]
         node._on_plan(String(data=stage.to_json()))
         node._on_image(frame(1, 30))
         assert acts == [30] and not published["/cmd_vel"], "decided on arrival, sent with the document"

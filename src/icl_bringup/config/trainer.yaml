@@ -39,6 +39,7 @@
     max_tokens: 16
     lstm_hidden: 64
     hidden_sizes: [640, 512, 256]
+    history_frames: 1            # frames the MDQN reads, newest first (1: the paper's single frame)
     optimizer: adam
     learning_rate: 0.0005
     learning_rate_drop: 0.25

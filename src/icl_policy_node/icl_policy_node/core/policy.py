@@ -4,7 +4,10 @@
 on the raw camera image, then the Q network on the plan's model text, and picks the best of the
 actions the plan allows (3 to 5, :attr:`~icl_instruction_node.core.plan.Plan.n_actions`). It takes
 a :class:`Plan` (a stage of one: :meth:`Plan.stage`), never a text: parse instructions first.
-The encoder and the network run on ``device`` (``auto``: a GPU when there is one).
+The encoder and the network run on ``device`` (``auto``: a GPU when there is one). A model that
+reads several frames (``history_frames`` > 1) acts on an episode's
+:class:`~icl_policy_node.core.feature_history.FeatureHistory`: ``act(image, plan, history=h)``
+with one history per episode.
 
 A frame's path is kept short (docs/ros.md, "Latency"): the LSTM's text features depend only on the
 plan's model text and the weights, so they are computed once per text (the newest
@@ -26,6 +29,7 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to_tensor
+from icl_policy_node.core.feature_history import FeatureHistory, stacked_dim
 from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.model import build_q_network
 
@@ -47,7 +51,9 @@ class Policy:
         except EncoderError as error:
             raise CheckpointError(f"checkpoint encoder does not load: {error}") from None
         self.encoder.network.to(memory_format=torch.channels_last)  # the camera's H x W x 3 layout
-        self.network = build_q_network(self.encoder.feature_dim, np.zeros((len(self.vocabulary), 50), np.float32),
+        self.history_frames = self.config.history_frames
+        self.input_dim = stacked_dim(self.encoder.feature_dim, self.history_frames)  # the network's image input
+        self.network = build_q_network(self.input_dim, np.zeros((len(self.vocabulary), 50), np.float32),
                                        checkpoint.n_actions, self.config.lstm_hidden, self.config.hidden_sizes)
         try:
             self.network.load_state_dict(checkpoint.model_state)
@@ -85,14 +91,18 @@ class Policy:
     @torch.inference_mode()
     def act_features(self, features: np.ndarray, plan: Plan, guard: LoopGuard | None = None) -> tuple[int, list[float]]:
         """Greedy action (among the plan's :attr:`~Plan.action_ids`; with a ``guard``, its choice on
-        these features) and the Q-values of the plan's head from frozen image features
-        (feature_dim,) for ``plan``."""
+        these features) and the Q-values of the plan's head from the model's image input for
+        ``plan``: frozen features (feature_dim,), or their stack over :attr:`history_frames` frames."""
         _check_plan(plan)
         allowed = plan.n_actions
         if allowed > self.n_actions:
             raise ValueError(f"the plan needs {allowed} actions but this model was trained with {self.n_actions}; "
                              f"it can follow stages of up to {self.n_actions} actions")
-        image = torch.from_numpy(np.asarray(features, dtype=np.float32)[None]).to(self.device)
+        features = np.asarray(features, dtype=np.float32)
+        if features.shape != (self.input_dim,):
+            raise ValueError(f"the model's image input is ({self.input_dim},) ({self.history_frames} frame(s) of "
+                             f"{self.encoder.feature_dim} features), got shape {features.shape}")
+        image = torch.from_numpy(features[None]).to(self.device)
         q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
         ids, values = list(plan.action_ids), [float(v) for v in q]
         if guard is not None:
@@ -110,11 +120,23 @@ class Policy:
                              f"got shape {shape} dtype {dtype}")
         return self.encoder.network(images_to_tensor(image[None]).to(self.device))[0].cpu().numpy()
 
-    def act(self, image: np.ndarray, plan: Plan, guard: LoopGuard | None = None) -> tuple[int, list[float]]:
+    def act(self, image: np.ndarray, plan: Plan, guard: LoopGuard | None = None,
+            history: FeatureHistory | None = None) -> tuple[int, list[float]]:
         """Greedy action (or the ``guard``'s choice) and Q-values for an RGB camera image (H x W x 3
-        uint8, the training size)."""
+        uint8, the training size). A model of several frames needs the episode's ``history`` (of
+        :attr:`history_frames`): the image's features are stacked on it, and kept in it once the
+        action is chosen."""
         _check_plan(plan)
-        return self.act_features(self.encode(image), plan, guard)
+        if history is not None and history.frames != self.history_frames:
+            raise ValueError(f"the history holds {history.frames} frames but this model reads {self.history_frames}")
+        if history is None and self.history_frames > 1:
+            raise ValueError(f"this model reads the last {self.history_frames} frames: pass the episode's "
+                             f"FeatureHistory({self.history_frames})")
+        features = self.encode(image)
+        chosen = self.act_features(history.peek(features) if history is not None else features, plan, guard)
+        if history is not None:
+            history.push(features)
+        return chosen
 
 
 def _check_plan(plan: object) -> None:

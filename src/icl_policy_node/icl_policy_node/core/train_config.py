@@ -18,6 +18,7 @@ from icl_sim_node.core.layouts import GEN_HELDOUT_SEEDS, GEN_PREFIX, GEN_TRAIN_S
 from icl_sim_node.core.rewards import SHAPED_REWARD, RewardConfig
 
 from icl_policy_node.core.devices import DEVICES
+from icl_policy_node.core.feature_history import MAX_HISTORY_FRAMES
 
 ENCODERS: tuple[str, ...] = ("sim", "resnet18")
 #: What the sim encoder's pretraining fits: the world's labels of each frame, or the frame itself (label-free).
@@ -73,6 +74,9 @@ class TrainConfig:
     lstm_hidden: int = parameter(64, "hidden size of the instruction LSTM", low=1)
     hidden_sizes: tuple[int, ...] = parameter((640, 512, 256), "sizes of the fully connected layers before the "
                                                                "dueling head")
+    history_frames: int = parameter(1, "frames whose frozen features the MDQN reads, newest first (1: the "
+                                       "paper's single frame; k: the last k frames, an episode's first frame "
+                                       "repeated until there are k)", low=1, high=MAX_HISTORY_FRAMES)
     # DQN
     optimizer: str = parameter("adam", "the optimizer", choices=OPTIMIZERS)
     learning_rate: float = parameter(5e-4, "the optimizer's learning rate", above=0.0)

@@ -50,6 +50,7 @@ from icl_common.ros.nodes import (COMMAND_QOS, LATCHED_QOS, MatchingSubscription
 from icl_policy_node.core.policy_config import PolicyNodeConfig
 from icl_policy_node.core.policy_episode import EpisodeTracker, FramePacer
 from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.feature_history import FeatureHistory
 from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.policy import Policy
 from icl_policy_node.core.policy_loader import CheckpointWatcher
@@ -75,13 +76,17 @@ class PolicyNode(Node):
         self.tracker = EpisodeTracker(self.config.max_steps, self.config.stage, verified=self.config.mode == "sim")
         self._guard = LoopGuard() if self.config.loop_guard else None
         self._guard_episode = -1  # the tracker episode the guard's memory belongs to
+        self._history: FeatureHistory | None = None  # the episode's frames, for a model that reads several
+        self._history_episode = -1  # the tracker episode the history belongs to
         self._pacer: FramePacer[np.ndarray] = FramePacer(self.config.min_action_period)
         self._pace_timer: Any = None
         resolve_device(self.config.device)  # a missing GPU is a clear error at start, not at the first load
         self.watcher = CheckpointWatcher(Path(self.config.checkpoint or shipped_checkpoint_path()), self.config.device)
         self._pairing: FramePairing[np.ndarray] = FramePairing()
         self._pair: tuple[np.ndarray, SimState] | None = None  # the current state's pair, until acted on
-        self._early: tuple[Stamp, Policy, Plan, tuple[int, list[float]]] | None = None  # decided on arrival
+        # decided on arrival: (stamp, policy, plan, decision, the history it was decided on, its copy with the frame)
+        self._early: tuple[Stamp, Policy, Plan, tuple[int, list[float]], FeatureHistory | None,
+                           FeatureHistory | None] | None = None
         self._early_after = -1  # the sim step after whose document a frame was last decided early
         self._view_step = 0  # the step of the newest document that came with a frame
         self._sent_at = 0.0  # monotonic time of the last action
@@ -185,9 +190,10 @@ class PolicyNode(Node):
         if policy is None or self.tracker.plan is None or self.tracker.done or self._early_after == self.tracker.sim_step:
             return
         self._early_after = self.tracker.sim_step
-        plan = self.tracker.stage_plan
+        plan, history = self.tracker.stage_plan, self._episode_history(policy)
+        trial = history.copy() if history is not None else None  # kept only if the decision is used
         try:
-            self._early = (stamp, policy, plan, policy.act(image, plan))
+            self._early = (stamp, policy, plan, policy.act(image, plan, history=trial), history, trial)
         except ValueError:
             return  # acting on it says why
 
@@ -222,11 +228,22 @@ class PolicyNode(Node):
     def _decide(self, policy: Policy, frame: np.ndarray) -> tuple[int, list[float]]:
         """The policy's action and Q-values for ``frame`` (the early decision, if it was for this
         frame, policy and stage plan)."""
-        early, plan = self._early, self.tracker.stage_plan
+        early, plan, history = self._early, self.tracker.stage_plan, self._episode_history(policy)
         if (self._pair is not None and early is not None and early[0] == self._pair[1].stamp and early[1] is policy
-                and early[2] == plan):
+                and early[2] == plan and early[4] is history):
+            self._history = early[5]
             return early[3]
-        return policy.act(frame, plan)
+        return policy.act(frame, plan, history=history)
+
+    def _episode_history(self, policy: Policy) -> FeatureHistory | None:
+        """The episode's frames for a model that reads several (a new history each episode), None
+        for a single-frame model."""
+        frames = policy.history_frames
+        if frames == 1:
+            return None
+        if self._history is None or self._history.frames != frames or self._history_episode != self.tracker.episodes:
+            self._history, self._history_episode = FeatureHistory(frames), self.tracker.episodes
+        return self._history
 
     def _guarded(self, frame: np.ndarray, action: int, q_values: list[float]) -> int:
         """With ``loop_guard``, the guard's choice on ``frame`` (its memory is the episode's), else ``action``."""

@@ -34,7 +34,9 @@ from icl_instruction_node.core.templates import Pair, load_instructions, pair_na
 from icl_sim_node.core.episode import START_SETS
 from icl_sim_node.core.layouts import get_layout, parse_layouts
 
+from icl_policy_node.training.history_backend import with_feature_history
 from icl_policy_node.training.inprocess_backend import InProcessBackend
+from icl_policy_node.training.trainer import EnvBackend
 from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import heldout_pairs, resolve_objects, training_layouts
@@ -190,7 +192,15 @@ def _table(title: str, rows: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def play_episode(policy: Policy, backend: InProcessBackend, plan: Plan, seed: int, limit: int,
+def _evaluation_backend(policy: Policy, layout: str, poses: str) -> EnvBackend:
+    """One environment in ``layout`` whose episodes start in ``poses`` and whose features are the
+    policy's image input (stacked over its :attr:`~Policy.history_frames`)."""
+    backend = InProcessBackend.from_config(policy.config.replace(layout=layout), policy.encoder, start_set=poses,
+                                           n_envs=1)
+    return with_feature_history(backend, policy.history_frames)
+
+
+def play_episode(policy: Policy, backend: EnvBackend, plan: Plan, seed: int, limit: int,
                  loop_guard: bool = False) -> EpisodeResult:
     """One greedy episode of ``plan`` (with ``loop_guard``, through a fresh :class:`LoopGuard`) in the
     backend's environment 0, from a start drawn with ``seed``, cut off after ``limit`` actions: the
@@ -253,7 +263,7 @@ def evaluate_stages(checkpoint_path: str | Path, stages: Sequence[int | None], e
     indices = [_stage_index(policy, stage) for stage in stages]
     config = policy.config.replace(**({"layout": layout} if layout else {}))
     names = tuple(objects) if objects else _training_objects(policy, config)
-    backend = InProcessBackend.from_config(config, policy.encoder, start_set=poses, n_envs=1)
+    backend = _evaluation_backend(policy, config.layout, poses)
     try:
         return [_evaluate_stage(policy, backend, index, names, episodes, seed, maxtime or config.maxtime, poses,
                                 loop_guard, str(checkpoint_path)) for index in indices]
@@ -261,7 +271,7 @@ def evaluate_stages(checkpoint_path: str | Path, stages: Sequence[int | None], e
         backend.close()
 
 
-def _evaluate_stage(policy: Policy, backend: InProcessBackend, stage_index: int, names: Sequence[str], episodes: int,
+def _evaluate_stage(policy: Policy, backend: EnvBackend, stage_index: int, names: Sequence[str], episodes: int,
                     seed: int, limit: int, poses: str, loop_guard: bool, checkpoint: str) -> EvaluationReport:
     """The report of ``episodes`` episodes of stage ``stage_index`` (round-robin over ``names``)."""
     stage_plan = policy.plan.stage(stage_index)
@@ -325,8 +335,7 @@ def _play_layout(policy: Policy, layout: str, plans: Sequence[Plan], stage_index
                  seed: int, limit: int, poses: str, split: Callable[[Pair], str],
                  loop_guard: bool) -> list[GridEpisode]:
     """Episodes ``first`` .. ``first + count - 1`` of a grid, all in ``layout``, round-robin over ``plans``."""
-    backend = InProcessBackend.from_config(policy.config.replace(layout=layout), policy.encoder,
-                                           start_set=poses, n_envs=1)
+    backend = _evaluation_backend(policy, layout, poses)
     episodes = []
     try:
         for index in range(first, first + count):

@@ -46,6 +46,7 @@ from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_sta
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.training.guide import StageGuide
+from icl_policy_node.training.history_backend import with_feature_history
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.training.metrics import MetricsLogger, plot_stage_curve, read_metrics
 from icl_policy_node.core.model import build_q_network
@@ -158,7 +159,7 @@ class CurriculumTrainer:
         seed_everything(config.seed)
         self.config = config
         self.plan = plan
-        self.backend = backend
+        self.backend = with_feature_history(backend, config.history_frames)
         self.encoder = encoder
         self.vocabulary = vocabulary
         self.run_dir = Path(run_dir)
@@ -181,7 +182,7 @@ class CurriculumTrainer:
 
     def _q_network(self, n_actions: int) -> torch.nn.Module:
         """A freshly initialised MDQN of ``n_actions`` actions, shaped by the run's config."""
-        return build_q_network(self.encoder.feature_dim, self.vocabulary.embedding_matrix(), n_actions,
+        return build_q_network(self.backend.feature_dim, self.vocabulary.embedding_matrix(), n_actions,
                                self.config.lstm_hidden, self.config.hidden_sizes)
 
     def _new_learner(self, n_actions: int) -> DQNLearner:
@@ -268,7 +269,7 @@ class CurriculumTrainer:
         self.learner.grow_actions(stage.n_actions)
         self.learner.allow_actions(stage.action_ids)
         self.guide = self._stage_guide(stage)
-        replay = ReplayBuffer(config.replay_capacity, self.encoder.feature_dim, config.max_tokens,
+        replay = ReplayBuffer(config.replay_capacity, self.backend.feature_dim, config.max_tokens,
                               seed=int(self.rng.integers(2**31)))
         window = SuccessWindow(config.success_window, progress.success_history)
         n_step, episodes = self._fresh_episodes(stage, 0)
