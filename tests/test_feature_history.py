@@ -13,6 +13,7 @@ import pytest
 from icl_instruction_node.core.parser import PAPER_PLAN
 from icl_instruction_node.core.plan import Plan
 from icl_policy_node.core.feature_history import MAX_HISTORY_FRAMES, FeatureHistory, stacked_dim
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training import train_cli
 from icl_policy_node.training.history_backend import HistoryBackend, with_feature_history
@@ -144,6 +145,10 @@ def test_a_history_model_trains_loads_and_needs_the_episodes_history(history_che
     encoded = [policy.encode(image) for image in (first, second)]
     assert q_first == policy.act_features(np.concatenate([encoded[0]] * 3), stage)[1]
     assert q_second == policy.act_features(np.concatenate([encoded[1], encoded[0], encoded[0]]), stage)[1]
+    guard = LoopGuard()  # it keys on the newest frame: the same view after other frames is a view seen before
+    first_action, _ = policy.act_features(np.concatenate([encoded[0]] * 3), stage, guard)
+    again, _ = policy.act_features(np.concatenate([encoded[0], encoded[1], encoded[1]]), stage, guard)
+    assert again != first_action and guard.overrides <= 1
 
 
 @pytest.mark.slow

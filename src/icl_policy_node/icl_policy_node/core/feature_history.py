@@ -8,7 +8,9 @@ the state. An episode's first input repeats its first frame k times (as Atari fr
 reset). ``k = 1`` is the paper's single-frame MDQN, exactly.
 
 The trainer's backends, ``icl evaluate`` and the policy node all stack through
-:class:`FeatureHistory`; the feature cache and the encoder stay per frame.
+:class:`FeatureHistory`; the feature cache and the encoder stay per frame, and a
+:class:`~icl_policy_node.core.loop_guard.LoopGuard` keys on the newest frame (the view), as the
+policy node's guard does on the camera frame.
 """
 from __future__ import annotations
 

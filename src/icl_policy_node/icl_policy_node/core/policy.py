@@ -105,8 +105,8 @@ class Policy:
         image = torch.from_numpy(features[None]).to(self.device)
         q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
         ids, values = list(plan.action_ids), [float(v) for v in q]
-        if guard is not None:
-            return guard.choose(features, values, ids), values
+        if guard is not None:  # it keys on the view: the newest frame of a history stack
+            return guard.choose(features[: self.encoder.feature_dim], values, ids), values
         return ids[int(q[ids].argmax())], values
 
     @torch.inference_mode()

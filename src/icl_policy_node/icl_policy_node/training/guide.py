@@ -32,6 +32,7 @@ class StageGuide:
     allowed: np.ndarray  # bool over the network's actions: the previous stage's own
     subtasks: int  # the previous stage's subtask count: the guide hands over once they are done
     tokens: np.ndarray  # (plans of the stage, max_tokens): each plan's previous-stage text
+    view_dim: int  # features of one frame: a loop guard keys on the newest frame of a history stack
 
     def act(self, learner: DQNLearner, features: np.ndarray, plan_indices: list[int],
             guards: list[LoopGuard | None]) -> np.ndarray:
@@ -42,7 +43,7 @@ class StageGuide:
         allowed_ids = np.flatnonzero(self.allowed).tolist()
         for row, guard in enumerate(guards):
             if guard is not None:
-                actions[row] = guard.choose(features[row], q[row], allowed_ids)
+                actions[row] = guard.choose(features[row, : self.view_dim], q[row], allowed_ids)
         return actions
 
     def hands_over(self, info: dict[str, Any]) -> bool:

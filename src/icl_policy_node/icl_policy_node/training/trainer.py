@@ -262,7 +262,7 @@ class CurriculumTrainer:
         # plan i of every stage is the first subtasks of the same instruction, so the previous
         # stage's tokens of plan i are its text for this stage's plan i
         return StageGuide(network.to(self.device).eval(), allowed, previous.index + 1,
-                          self.stage_tokens[position - 1])
+                          self.stage_tokens[position - 1], self.encoder.feature_dim)
 
     def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
         config, progress, n_envs = self.config, self.progress, self.backend.n_envs
