@@ -141,6 +141,7 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "guide_fraction=nan"], "guide_fraction must be in [0, 1], got nan"),
     (["--set", "stage_retries=1e9999"], "stage_retries"),
     (["--set", "guide_loop_guard=sometimes"], "bad value for guide_loop_guard"),
+    (["--set", "check_loop_guard=2"], "bad value for check_loop_guard"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
@@ -403,6 +404,44 @@ def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_ha
     assert 0 < sum(stage2) < len(stage2)  # about half of them
     assert calls and all(subtasks == 1 and not checking for subtasks, checking, _ in calls)
     assert all(action in (0, 1, 2) for *_, actions in calls for action in actions)  # stage 1's own actions
+
+
+@pytest.mark.slow
+def test_with_check_loop_guard_only_the_greedy_checks_act_through_a_guard_one_per_episode(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import numpy as np
+
+    from icl_policy_node.core.encoders import SimCNN
+    from icl_policy_node.core.loop_guard import LoopGuard
+    from icl_policy_node.training import trainer as trainer_module
+
+    encoder_dim = SimCNN.feature_dim
+    chosen: list[tuple[bool, int, int]] = []  # (in a check, the guard's id, the action)
+    in_check = [False]
+    honest_choose, honest_check = LoopGuard.choose, trainer_module.CurriculumTrainer._greedy_success
+
+    def choose(self: LoopGuard, observation: np.ndarray, q_values: object, action_ids: object) -> int:
+        assert observation.shape == (encoder_dim,), "the guard keys on the view"
+        action = honest_choose(self, observation, q_values, action_ids)
+        chosen.append((in_check[0], id(self), action))
+        return action
+
+    def check(self: object, *args: object) -> float:
+        in_check[0] = True
+        try:
+            return honest_check(self, *args)
+        finally:
+            in_check[0] = False
+
+    monkeypatch.setattr(LoopGuard, "choose", choose)
+    monkeypatch.setattr(trainer_module.CurriculumTrainer, "_greedy_success", check)
+    result = start_run(tiny_config(tmp_path, encoder_file, check_loop_guard=True, history_frames=2),
+                       show_progress=False)
+    checks = read_metrics(result.run_dir / "checks.csv")
+    assert checks and chosen and all(checking for checking, _, _ in chosen), "training episodes are never guarded"
+    assert len({guard for _, guard, _ in chosen}) > 1, "each check episode has its own guard"
+    stage1 = [action for _, _, action in chosen][:10]
+    assert set(stage1) <= {0, 1, 2}, "only the stage's actions"
 
 
 def test_a_guide_acts_greedily_over_its_own_actions_and_hands_over_after_its_subtasks() -> None:

@@ -70,6 +70,7 @@
     success_window: 100
     greedy_check_every: 100
     greedy_check_replay: true
+    check_loop_guard: false      # the greedy checks act through a loop guard (as the policy node's loop_guard)
     stage_retries: 2
     check_early_stop: false
     policy_network: online

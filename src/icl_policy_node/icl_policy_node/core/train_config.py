@@ -130,6 +130,9 @@ class TrainConfig:
     greedy_check_every: int = parameter(100, "episodes between greedy checks of the exit rule (after the "
                                              "minimum)", low=1)
     greedy_check_replay: bool = parameter(True, "the checks' transitions go to the replay buffer")
+    check_loop_guard: bool = parameter(False, "the greedy checks act through a loop guard, as the policy node's "
+                                              "loop_guard and icl evaluate --loop-guard do (the exit and the kept "
+                                              "weights are judged as that policy)")
     stage_retries: int = parameter(2, "times a later stage that ends below success_threshold starts again from "
                                       "the previous stage's checkpoint (the best attempt is kept)", low=0)
     check_early_stop: bool = parameter(False, "a greedy check stops once it can neither pass nor beat the "

@@ -137,6 +137,7 @@ class _Episode:
     guided: bool = False  # the previous stage rolled it in (``guide_fraction``)
     guiding: bool = False  # the guide still acts
     guide_guard: LoopGuard | None = None  # the guide's loop guard (``guide_loop_guard``)
+    policy_guard: LoopGuard | None = None  # the stage policy's in a greedy check (``check_loop_guard``)
     steps: int = 0
     total_reward: float = 0.0
 
@@ -244,9 +245,10 @@ class CurriculumTrainer:
         features, _ = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
         tokens = self.stage_tokens[self.progress.stage_position][plan_index]
         guided = training and self.guide is not None and bool(self.rng.random() < self.config.guide_fraction)
-        guard = LoopGuard() if guided and self.config.guide_loop_guard else None
+        guide_guard = LoopGuard() if guided and self.config.guide_loop_guard else None
+        policy_guard = LoopGuard() if not training and self.config.check_loop_guard else None
         return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided,
-                        guard)
+                        guide_guard, policy_guard)
 
     def _stage_guide(self, stage: Stage) -> StageGuide | None:
         """The guide of a later stage (``guide_fraction`` > 0): the previous stage's checkpoint, frozen."""
@@ -386,6 +388,9 @@ class CurriculumTrainer:
         features = np.stack([episodes[env].features for env in envs])
         tokens = np.stack([episodes[env].tokens for env in envs])
         actions = self.learner.act(features, tokens, epsilon, self.rng, self._policy_network())
+        guarded = [row for row, env in enumerate(envs) if episodes[env].policy_guard is not None]
+        if guarded:
+            self._guard_actions(actions, guarded, features, tokens, [episodes[envs[row]].policy_guard for row in guarded])
         guided = [row for row, env in enumerate(envs) if episodes[env].guiding]
         if guided:
             actions[guided] = self.guide.act(self.learner, features[guided],
@@ -408,6 +413,15 @@ class CurriculumTrainer:
         self.progress.env_steps += len(envs)
         return ended
 
+    def _guard_actions(self, actions: np.ndarray, rows: list[int], features: np.ndarray, tokens: np.ndarray,
+                       guards: list[LoopGuard]) -> None:
+        """Replace ``actions[rows]`` by each row's loop guard's choice over the policy network's
+        Q-values (keyed on the row's view, the newest frame of its features)."""
+        q = self.learner.q_values(features[rows], tokens[rows], self._policy_network())
+        allowed_ids = np.flatnonzero(self.learner.allowed.cpu().numpy()).tolist()
+        for row, guard, values in zip(rows, guards, q):
+            actions[row] = guard.choose(features[row, : self.encoder.feature_dim], values, allowed_ids)
+
     def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger, best: float | None) -> float:
         """Success of the frozen greedy policy over ``success_window`` episodes from training poses.
 
@@ -415,7 +429,10 @@ class CurriculumTrainer:
         greedy policy (what ``icl evaluate`` and the policy node run) would stay in; so the stage's
         exit is judged on these episodes. With ``greedy_check_replay`` their transitions go to the
         replay buffer, so that the loops they find are trained away. They count toward the stage's
-        budget; a check that the budget's rest cannot fit plays only that rest.
+        budget; a check that the budget's rest cannot fit plays only that rest. With
+        ``check_loop_guard`` each check episode acts through its own loop guard (what the policy
+        node's ``loop_guard`` and ``icl evaluate --loop-guard`` run), so the exit and the kept
+        weights are judged as that policy.
 
         With ``check_early_stop`` a check stops as soon as it can neither pass nor beat ``best``
         (the stage's best check so far): its episodes in flight are abandoned (and counted as
