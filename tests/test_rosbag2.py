@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from mcap.stream_reader import MAGIC_SIZE
 from mcap.reader import make_reader
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader
@@ -154,7 +155,10 @@ def test_recorder_records_a_best_effort_camera_a_latched_plan_and_commands_into_
             ros_client.spin_until(lambda: publisher.get_subscription_count() >= 1, 30, f"the recorder on {publisher.topic_name}")
 
         def on_disk(topic: str) -> int:
-            return sum(1 for m in iter_records(mcap_file) if m.topic == topic) if mcap_file.exists() else 0
+            """Messages of ``topic`` written so far (none while the recorder has made the file but not
+            yet written its 8-byte magic: a loaded machine shows that moment)."""
+            started = mcap_file.exists() and mcap_file.stat().st_size >= MAGIC_SIZE
+            return sum(1 for m in iter_records(mcap_file) if m.topic == topic) if started else 0
 
         frame = Image(height=4, width=4, encoding="rgb8", step=12, data=bytes(48))
         turn = Twist()
