@@ -89,9 +89,10 @@ def ros2(environment: dict[str, str], *args: str, timeout: float = 30.0) -> subp
 def echo_once(environment: dict[str, str], topic: str) -> dict:
     """The JSON document of one ``ros2 topic echo --once`` of the latched std_msgs/String ``topic``
     (type and QoS given, so that echo neither needs to have discovered the publisher yet nor misses
-    the message it keeps for late joiners)."""
-    echoed = ros2(environment, "topic", "echo", "--once", "--no-daemon", "--full-length", "--field", "data",
-                  "--qos-durability", "transient_local", "--qos-reliability", "reliable", topic,
+    the message it keeps for late joiners; ``--no-lost-messages``: a loaded machine loses a newer
+    status now and then, and echo's notice of it would come before the document)."""
+    echoed = ros2(environment, "topic", "echo", "--once", "--no-daemon", "--no-lost-messages", "--full-length",
+                  "--field", "data", "--qos-durability", "transient_local", "--qos-reliability", "reliable", topic,
                   "std_msgs/msg/String", timeout=60)
     assert echoed.returncode == 0, echoed.stdout + echoed.stderr
     return json.loads(echoed.stdout.split("\n---")[0])

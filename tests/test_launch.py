@@ -226,9 +226,9 @@ def test_namespace_layout_log_level_record_and_sim_params_apply_to_the_whole_gra
                         lambda out: expected <= set(out.split()), 60, f"the topics {sorted(expected)}")
         assert not {f"/{name.lstrip('/')}" for name in topics.DESIGN_TOPICS} & set(listed.split()), listed
         assert echo_once(environment, "/r1/sim/state")["ground_truth"]["layout"] == "tiny"
-        height = ros2(environment, "topic", "echo", "--once", "--no-daemon", "--field", "height", "--qos-durability",
-                      "transient_local", "--qos-reliability", "reliable", "/r1/camera/image_raw", "sensor_msgs/msg/Image",
-                      timeout=60)
+        height = ros2(environment, "topic", "echo", "--once", "--no-daemon", "--no-lost-messages", "--field", "height",
+                      "--qos-durability", "transient_local", "--qos-reliability", "reliable", "/r1/camera/image_raw",
+                      "sensor_msgs/msg/Image", timeout=60)
         assert height.stdout.split()[:1] == ["48"], "sim_params' `/**` applies in the namespace: " + height.stdout
         reset = ros2(environment, "service", "call", "/r1/sim/reset", "std_srvs/srv/Trigger", timeout=60)
         assert "success=True" in reset.stdout, reset.stdout + reset.stderr
