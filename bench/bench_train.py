@@ -233,10 +233,11 @@ def main(argv: list[str] | None = None) -> int:
     rates = time_updates({"float32": (forced_precision_learner(default, False), default.batch_size, args.threads),
                           "bfloat16": (forced_precision_learner(default, True), default.batch_size, args.threads)},
                          args.updates, args.rounds)
+    native = native_bfloat16(torch.device("cpu"))
     result["update_precision"] = {
-        "native_bfloat16": native_bfloat16(torch.device("cpu")), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "native_bfloat16": native, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "batch": default.batch_size, "samples_per_s": {name: round(rate * default.batch_size) for name, rate in rates.items()},
-        "trainer_uses": "bfloat16" if native_bfloat16(torch.device("cpu")) else "float32",
+        "trainer_uses": "bfloat16" if native else "float32",
         "load_before_after": [load, load_average()]}
     load = load_average()
     cpus = os.cpu_count() or 1

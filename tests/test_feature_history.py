@@ -12,7 +12,7 @@ import pytest
 
 from icl_instruction_node.core.parser import PAPER_PLAN
 from icl_instruction_node.core.plan import Plan
-from icl_policy_node.core.feature_history import MAX_HISTORY_FRAMES, FeatureHistory, stacked_dim
+from icl_policy_node.core.feature_history import MAX_HISTORY_FRAMES, FeatureHistory, newest_frame, stacked_dim
 from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training import train_cli
@@ -44,6 +44,8 @@ def test_peek_and_copy_leave_the_history_as_it_was() -> None:
     assert history.push(frame(2)).tolist() == [2, 2, 1, 1], "neither the copy nor peek changed it"
     assert FeatureHistory(1).push(frame(3)).tolist() == [3, 3], "one frame: the features themselves"
     assert stacked_dim(128, 4) == 512
+    rows = np.array([[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]])
+    assert newest_frame(rows, 2).tolist() == [[1, 2], [5, 6]] and newest_frame(rows[0], 4).tolist() == [1, 2, 3, 4]
 
 
 @pytest.mark.parametrize("frames", [0, -1, MAX_HISTORY_FRAMES + 1, 2.5, "2", True, None])

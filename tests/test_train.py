@@ -368,23 +368,13 @@ def test_a_later_stage_that_misses_is_retried_from_the_previous_stage_and_keeps_
     assert stage2["train_episodes"] == len(rows)
 
 
-@pytest.mark.slow
-def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_hands_over(
-        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def flag_greedy_checks(monkeypatch: pytest.MonkeyPatch) -> list[bool]:
+    """A one-item list that holds True while the trainer plays a greedy check (the trainer's
+    ``_greedy_success`` patched to set it)."""
     from icl_policy_node.training import trainer as trainer_module
-    from icl_policy_node.training.guide import StageGuide
 
-    calls: list[tuple[int, bool, list[str]]] = []
-    guard_kinds: set[str] = set()
     in_check = [False]
-    honest_act, honest_check = StageGuide.act, trainer_module.CurriculumTrainer._greedy_success
-
-    def act(self: StageGuide, learner: DQNLearner, features: object, plan_indices: list[int],
-            guards: list[object]) -> object:
-        actions = honest_act(self, learner, features, plan_indices, guards)
-        calls.append((self.subtasks, in_check[0], [int(a) for a in actions]))
-        guard_kinds.update(type(guard).__name__ for guard in guards)
-        return actions
+    honest_check = trainer_module.CurriculumTrainer._greedy_success
 
     def check(self: object, *args: object) -> float:
         in_check[0] = True
@@ -393,8 +383,28 @@ def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_ha
         finally:
             in_check[0] = False
 
-    monkeypatch.setattr(StageGuide, "act", act)
     monkeypatch.setattr(trainer_module.CurriculumTrainer, "_greedy_success", check)
+    return in_check
+
+
+@pytest.mark.slow
+def test_the_previous_stage_guides_only_training_episodes_of_later_stages_and_hands_over(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training.guide import StageGuide
+
+    calls: list[tuple[int, bool, list[str]]] = []
+    guard_kinds: set[str] = set()
+    in_check = flag_greedy_checks(monkeypatch)
+    honest_act = StageGuide.act
+
+    def act(self: StageGuide, learner: DQNLearner, features: object, plan_indices: list[int],
+            guards: list[object]) -> object:
+        actions = honest_act(self, learner, features, plan_indices, guards)
+        calls.append((self.subtasks, in_check[0], [int(a) for a in actions]))
+        guard_kinds.update(type(guard).__name__ for guard in guards)
+        return actions
+
+    monkeypatch.setattr(StageGuide, "act", act)
     config = tiny_config(tmp_path, encoder_file, guide_fraction=0.5, guide_loop_guard=True)
     result = start_run(config, show_progress=False)
     rows = read_metrics(result.run_dir / "metrics.csv")
@@ -413,12 +423,11 @@ def test_with_check_loop_guard_only_the_greedy_checks_act_through_a_guard_one_pe
 
     from icl_policy_node.core.encoders import SimCNN
     from icl_policy_node.core.loop_guard import LoopGuard
-    from icl_policy_node.training import trainer as trainer_module
 
     encoder_dim = SimCNN.feature_dim
     chosen: list[tuple[bool, int, int]] = []  # (in a check, the guard's id, the action)
-    in_check = [False]
-    honest_choose, honest_check = LoopGuard.choose, trainer_module.CurriculumTrainer._greedy_success
+    in_check = flag_greedy_checks(monkeypatch)
+    honest_choose = LoopGuard.choose
 
     def choose(self: LoopGuard, observation: np.ndarray, q_values: object, action_ids: object) -> int:
         assert observation.shape == (encoder_dim,), "the guard keys on the view"
@@ -426,15 +435,7 @@ def test_with_check_loop_guard_only_the_greedy_checks_act_through_a_guard_one_pe
         chosen.append((in_check[0], id(self), action))
         return action
 
-    def check(self: object, *args: object) -> float:
-        in_check[0] = True
-        try:
-            return honest_check(self, *args)
-        finally:
-            in_check[0] = False
-
     monkeypatch.setattr(LoopGuard, "choose", choose)
-    monkeypatch.setattr(trainer_module.CurriculumTrainer, "_greedy_success", check)
     result = start_run(tiny_config(tmp_path, encoder_file, check_loop_guard=True, history_frames=2),
                        show_progress=False)
     checks = read_metrics(result.run_dir / "checks.csv")

@@ -27,6 +27,12 @@ def stacked_dim(feature_dim: int, frames: int) -> int:
     return feature_dim * frames
 
 
+def newest_frame(stacked: np.ndarray, feature_dim: int) -> np.ndarray:
+    """The view: the newest frame's ``feature_dim`` features of a stack (its last axis; a single
+    frame is its own view)."""
+    return stacked[..., :feature_dim]
+
+
 class FeatureHistory:
     """The newest ``frames`` feature vectors of one episode (see the module docstring)."""
 

@@ -27,6 +27,15 @@ def observation_key(observation: np.ndarray) -> bytes:
     return hashlib.blake2b(np.ascontiguousarray(observation).tobytes(), digest_size=16).digest()
 
 
+def guard_rows(actions: np.ndarray, guards: Sequence["LoopGuard | None"], views: np.ndarray,
+               q_values: np.ndarray, action_ids: Sequence[int]) -> None:
+    """Replace ``actions[row]`` by the row's guard's choice on its view, for every row that has a
+    guard (rows of ``views`` and ``q_values`` line up with ``actions``)."""
+    for row, guard in enumerate(guards):
+        if guard is not None:
+            actions[row] = guard.choose(views[row], q_values[row], action_ids)
+
+
 class LoopGuard:
     """Per-episode memory of (observation, action) pairs; :meth:`choose` picks by it."""
 

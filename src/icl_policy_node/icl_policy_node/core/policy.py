@@ -29,7 +29,7 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to_tensor
-from icl_policy_node.core.feature_history import FeatureHistory, stacked_dim
+from icl_policy_node.core.feature_history import FeatureHistory, newest_frame, stacked_dim
 from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.model import build_q_network
 
@@ -106,7 +106,7 @@ class Policy:
         q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
         ids, values = list(plan.action_ids), [float(v) for v in q]
         if guard is not None:  # it keys on the view: the newest frame of a history stack
-            return guard.choose(features[: self.encoder.feature_dim], values, ids), values
+            return guard.choose(newest_frame(features, self.encoder.feature_dim), values, ids), values
         return ids[int(q[ids].argmax())], values
 
     @torch.inference_mode()

@@ -75,9 +75,8 @@ class PolicyNode(Node):
         torch.set_num_threads(self.config.torch_threads)
         self.tracker = EpisodeTracker(self.config.max_steps, self.config.stage, verified=self.config.mode == "sim")
         self._guard = LoopGuard() if self.config.loop_guard else None
-        self._guard_episode = -1  # the tracker episode the guard's memory belongs to
         self._history: FeatureHistory | None = None  # the episode's frames, for a model that reads several
-        self._history_episode = -1  # the tracker episode the history belongs to
+        self._memory_episode = -1  # the tracker episode the guard's and the history's memory belong to
         self._pacer: FramePacer[np.ndarray] = FramePacer(self.config.min_action_period)
         self._pace_timer: Any = None
         resolve_device(self.config.device)  # a missing GPU is a clear error at start, not at the first load
@@ -238,20 +237,27 @@ class PolicyNode(Node):
     def _episode_history(self, policy: Policy) -> FeatureHistory | None:
         """The episode's frames for a model that reads several (a new history each episode), None
         for a single-frame model."""
+        self._follow_episode()
         frames = policy.history_frames
         if frames == 1:
             return None
-        if self._history is None or self._history.frames != frames or self._history_episode != self.tracker.episodes:
-            self._history, self._history_episode = FeatureHistory(frames), self.tracker.episodes
+        if self._history is None or self._history.frames != frames:
+            self._history = FeatureHistory(frames)
         return self._history
+
+    def _follow_episode(self) -> None:
+        """Forget the loop guard's and the history's memory once the tracker counts a new episode."""
+        if self._memory_episode != self.tracker.episodes:
+            self._memory_episode = self.tracker.episodes
+            self._history = None
+            if self._guard is not None:
+                self._guard.reset()
 
     def _guarded(self, frame: np.ndarray, action: int, q_values: list[float]) -> int:
         """With ``loop_guard``, the guard's choice on ``frame`` (its memory is the episode's), else ``action``."""
         if self._guard is None:
             return action
-        if self._guard_episode != self.tracker.episodes:
-            self._guard.reset()
-            self._guard_episode = self.tracker.episodes
+        self._follow_episode()
         return self._guard.choose(frame, q_values, self.tracker.stage_plan.action_ids)
 
     def _frame_to_act_on(self) -> np.ndarray | None:

@@ -158,8 +158,12 @@ class DQNLearner:
             network: nn.Module | None = None) -> np.ndarray:
         """Epsilon-greedy actions of ``network`` (default: the online one) for N states, over the
         allowed actions only (:meth:`allow_actions`)."""
+        return self.epsilon_greedy(self.q_values(features, tokens, network), epsilon, rng)
+
+    def epsilon_greedy(self, q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
+        """Epsilon-greedy actions from N rows of :meth:`q_values`, over the allowed actions only."""
         allowed = self.allowed.cpu().numpy()
-        greedy = np.where(allowed, self.q_values(features, tokens, network), -np.inf).argmax(axis=1)
+        greedy = np.where(allowed, q_values, -np.inf).argmax(axis=1)
         explore = rng.random(len(greedy)) < epsilon
         return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)
 

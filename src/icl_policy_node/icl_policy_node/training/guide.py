@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from icl_policy_node.core.loop_guard import LoopGuard
+from icl_policy_node.core.feature_history import newest_frame
+from icl_policy_node.core.loop_guard import LoopGuard, guard_rows
 from icl_policy_node.training.dqn import DQNLearner
 
 
@@ -40,10 +41,7 @@ class StageGuide:
         through the episode's loop guard where it has one."""
         q = learner.q_values(features, self.tokens[plan_indices], self.network)
         actions = np.where(self.allowed, q, -np.inf).argmax(axis=1)
-        allowed_ids = np.flatnonzero(self.allowed).tolist()
-        for row, guard in enumerate(guards):
-            if guard is not None:
-                actions[row] = guard.choose(features[row, : self.view_dim], q[row], allowed_ids)
+        guard_rows(actions, guards, newest_frame(features, self.view_dim), q, np.flatnonzero(self.allowed).tolist())
         return actions
 
     def hands_over(self, info: dict[str, Any]) -> bool:

@@ -44,7 +44,8 @@ from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
                                                   stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
-from icl_policy_node.core.loop_guard import LoopGuard
+from icl_policy_node.core.feature_history import newest_frame
+from icl_policy_node.core.loop_guard import LoopGuard, guard_rows
 from icl_policy_node.training.guide import StageGuide
 from icl_policy_node.training.history_backend import with_feature_history
 from icl_policy_node.core.encoders import FrozenEncoder
@@ -387,10 +388,12 @@ class CurriculumTrainer:
         """
         features = np.stack([episodes[env].features for env in envs])
         tokens = np.stack([episodes[env].tokens for env in envs])
-        actions = self.learner.act(features, tokens, epsilon, self.rng, self._policy_network())
-        guarded = [row for row, env in enumerate(envs) if episodes[env].policy_guard is not None]
-        if guarded:
-            self._guard_actions(actions, guarded, features, tokens, [episodes[envs[row]].policy_guard for row in guarded])
+        q = self.learner.q_values(features, tokens, self._policy_network())
+        actions = self.learner.epsilon_greedy(q, epsilon, self.rng)
+        guards = [episodes[env].policy_guard for env in envs]  # check episodes with check_loop_guard
+        if any(guard is not None for guard in guards):
+            guard_rows(actions, guards, newest_frame(features, self.encoder.feature_dim), q,
+                       np.flatnonzero(self.learner.allowed.cpu().numpy()).tolist())
         guided = [row for row, env in enumerate(envs) if episodes[env].guiding]
         if guided:
             actions[guided] = self.guide.act(self.learner, features[guided],
@@ -412,15 +415,6 @@ class CurriculumTrainer:
             replay.add(*(np.array(column) for column in zip(*transitions)))
         self.progress.env_steps += len(envs)
         return ended
-
-    def _guard_actions(self, actions: np.ndarray, rows: list[int], features: np.ndarray, tokens: np.ndarray,
-                       guards: list[LoopGuard]) -> None:
-        """Replace ``actions[rows]`` by each row's loop guard's choice over the policy network's
-        Q-values (keyed on the row's view, the newest frame of its features)."""
-        q = self.learner.q_values(features[rows], tokens[rows], self._policy_network())
-        allowed_ids = np.flatnonzero(self.learner.allowed.cpu().numpy()).tolist()
-        for row, guard, values in zip(rows, guards, q):
-            actions[row] = guard.choose(features[row, : self.encoder.feature_dim], values, allowed_ids)
 
     def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger, best: float | None) -> float:
         """Success of the frozen greedy policy over ``success_window`` episodes from training poses.
