@@ -66,10 +66,13 @@ def paper_plan_json() -> str:
     return PAPER_PLAN.to_json()
 
 
-def greedy_rollout(checkpoint: Path, seed: int, instruction: str, max_steps: int = 200) -> int | None:
+def greedy_rollout(checkpoint: Path, seed: int, instruction: str, max_steps: int = 200, layout: str | None = None,
+                   loop_guard: bool = False) -> int | None:
     """Steps the policy needs in process for ``instruction``, from the start pose a sim node with
-    ``seed`` gives it (None: no success within ``max_steps``)."""
+    ``seed`` (and ``layout``, default the checkpoint's) gives it, through a per-episode loop guard
+    when ``loop_guard`` (None: no success within ``max_steps``)."""
     from icl_instruction_node.core.parser import parse_instruction
+    from icl_policy_node.core.loop_guard import LoopGuard
     from icl_policy_node.core.policy import Policy
     from icl_sim_node.core.sim_config import SimNodeConfig
     from icl_sim_node.core.sim_session import SimSession
@@ -77,13 +80,14 @@ def greedy_rollout(checkpoint: Path, seed: int, instruction: str, max_steps: int
 
     policy = Policy.from_checkpoint(checkpoint)
     plan = parse_instruction(instruction)
-    config = WorldConfig(layout=policy.config.layout, image_size=policy.config.image_size, seed=seed)
+    guard = LoopGuard() if loop_guard else None
+    config = WorldConfig(layout=layout or policy.config.layout, image_size=policy.config.image_size, seed=seed)
     with KitchenWorld(config) as world:
         session = SimSession(world, start_set=SimNodeConfig().start_set, seed=seed)  # what the sim node does
         session.reset()
         session.set_plan(plan.to_json())  # the plan restarts the unmoved first episode by the start rule
         for step in range(1, max_steps + 1):
-            action, _ = policy.act(world.render(), plan)
+            action, _ = policy.act(world.render(), plan, guard)
             _, document = session.act(action)
             if document.task is not None and document.task.done:
                 return step if document.task.success else None

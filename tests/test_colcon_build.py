@@ -155,7 +155,10 @@ def test_bringup_installs_its_params_and_launch_file(install_base: Path) -> None
     share = install_base / "icl_bringup" / "share" / "icl_bringup"
     assert sorted(path.stem for path in (share / "config").glob("*.yaml")) == sorted(PARAMETER_FILES)
     assert (share / "launch" / "icl.launch.py").is_file()
-    assert (install_base / "icl_policy_node" / "share" / "icl_policy_node" / "models" / "icl_paper_kitchen.pt").is_file()
+    shipped = sorted(path.name for path in (ROOT / "src" / "icl_policy_node" / "models").glob("*.pt"))
+    installed_models = install_base / "icl_policy_node" / "share" / "icl_policy_node" / "models"
+    installed = sorted(path.name for path in installed_models.glob("*.pt"))
+    assert "icl_paper_kitchen.pt" in shipped and installed == shipped  # the generalist too, once it is shipped
 
 
 @pytest.mark.slow

@@ -19,12 +19,13 @@ from pathlib import Path
 import pytest
 from std_msgs.msg import String
 
+from icl_bringup.ros import graph_demo
 from icl_bringup.ros.mcap_io import iter_records
 from icl_common.core import topics
 from icl_common.core.processes import ros_environment, stop_process
 from icl_common.ros.nodes import COMMAND_QOS
 from icl_policy_node.core.checkpoint import load_checkpoint
-from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
+from icl_policy_node.ros.shipped_checkpoint import GENERALIST_CHECKPOINT, shipped_checkpoint_path
 from icl_instruction_node.core.parser import PAPER_INSTRUCTION, PAPER_PLAN
 from icl_sim_node.core.sim_state import TaskStatus
 from policy_fixtures import greedy_rollout, last_status, ros_args, start_graph, states_of
@@ -35,6 +36,9 @@ SHIPPED = shipped_checkpoint_path()
 needs_shipped = pytest.mark.skipif(not SHIPPED.is_file(), reason=f"the shipped checkpoint {SHIPPED} is not there yet")
 #: Sim seeds (start poses) tried, in order, for the first one the shipped policy solves in process.
 SEEDS = range(10)
+GENERALIST = shipped_checkpoint_path(GENERALIST_CHECKPOINT)
+#: (held-out kitchen, sim seed) pairs tried, in order, for the first one the generalist solves in process.
+GENERALIST_STARTS = tuple((f"gen:{layout}", seed) for layout in range(1000, 1010) for seed in range(5))
 
 
 @pytest.fixture(scope="module")
@@ -88,17 +92,54 @@ def test_demo_prints_each_stage_and_saves_the_recording_and_pictures(ros_domain,
     seed, in_process_steps = solved_start
     result = subprocess.run(demo_command(tmp_path, ros_domain, "--seed", str(seed)), capture_output=True, text=True,
                             timeout=220)
+    assert_demo_succeeded_as_in_process(result, in_process_steps, tmp_path)
+    assert f"checkpoint {SHIPPED};" in result.stdout and "loop guard off" in result.stdout
+
+
+def assert_demo_succeeded_as_in_process(result: subprocess.CompletedProcess, in_process_steps: int, out: Path) -> None:
+    """The demo succeeded through all four stages in exactly the in-process steps, and saved its
+    recording and pictures in ``out``."""
     assert result.returncode == 0, result.stdout + result.stderr
     stages = re.findall(r"stage (\d) done after +(\d+) steps", result.stdout)
     assert [int(k) for k, _ in stages] == [1, 2, 3, 4]
     assert [int(n) for _, n in stages] == sorted(int(n) for _, n in stages)
     steps, oracle = map(int, re.search(r"(\d+) steps, oracle shortest path (\d+)", result.stdout).groups())
     assert oracle <= steps == in_process_steps
-    recorded = Counter(record.topic for record in iter_records(tmp_path / "run.mcap"))
+    recorded = Counter(record.topic for record in iter_records(out / "run.mcap"))
     assert recorded[resolved(topics.CMD_VEL_TOPIC)] > 0 and recorded[resolved(topics.CAMERA_TOPIC)] >= steps
     assert recorded[resolved(topics.STAGES_TOPIC)] == 1
     for picture in ("run.png", "oracle.png"):
-        assert (tmp_path / picture).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / picture).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def generalist_solved_start() -> tuple[str, int, int]:
+    """(layout, seed, steps): the first held-out kitchen and sim seed whose start pose the shipped
+    generalist solves in process with the loop guard."""
+    for layout, seed in GENERALIST_STARTS:
+        steps = greedy_rollout(GENERALIST, seed, PAPER_INSTRUCTION, layout=layout, loop_guard=True)
+        if steps is not None:
+            return layout, seed, steps
+    pytest.fail(f"the shipped generalist solves the paper's example from none of {GENERALIST_STARTS}")
+
+
+@pytest.mark.skipif(not GENERALIST.is_file(), reason=f"the shipped generalist {GENERALIST} is not there yet")
+@pytest.mark.slow
+@pytest.mark.timeout(420)
+def test_demo_in_a_generated_kitchen_runs_the_generalist_with_its_loop_guard(ros_domain, tmp_path,
+                                                                            generalist_solved_start):
+    assert load_checkpoint(GENERALIST).config.check_loop_guard  # it was checked, and kept, as a guarded policy
+    layout, seed, in_process_steps = generalist_solved_start
+    result = subprocess.run(demo_command(tmp_path, ros_domain, "--layout", layout, "--seed", str(seed)),
+                            capture_output=True, text=True, timeout=220)
+    assert f"checkpoint {GENERALIST}; layout {layout}; loop guard on" in result.stdout, result.stdout
+    assert_demo_succeeded_as_in_process(result, in_process_steps, tmp_path)
+
+
+@pytest.mark.parametrize("layout, shipped", [(None, "icl_paper_kitchen.pt"), ("kitchen", "icl_paper_kitchen.pt"),
+                                             ("gen:1000", "icl_generalist.pt"), ("galley", "icl_generalist.pt")])
+def test_the_demo_s_default_model_is_the_paper_s_in_its_kitchen_and_the_generalist_elsewhere(layout, shipped):
+    assert graph_demo.default_checkpoint(layout) == shipped_checkpoint_path(shipped)
 
 
 def children_of(pid: int) -> set[int]:

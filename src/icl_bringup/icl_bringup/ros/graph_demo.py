@@ -33,6 +33,7 @@ from icl_instruction_node.core.parser import PAPER_INSTRUCTION
 from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_policy_node.core.checkpoint import CheckpointError, load_checkpoint
 from icl_policy_node.core.commands import ACTION_NAMES
+from icl_sim_node.core.layouts import KITCHEN, get_layout
 from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, TaskStatus
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_TIMEOUT = 1, 2, 3
@@ -243,32 +244,45 @@ class DemoObserver(ContextNode):
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
-
     parser = argparse.ArgumentParser(prog="icl demo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--instruction", default=PAPER_INSTRUCTION, help="the instruction (default: the paper's)")
-    parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint_path(), help="policy checkpoint")
+    parser.add_argument("--checkpoint", type=Path,
+                        help="policy checkpoint (default: the shipped icl_paper_kitchen.pt in the paper's kitchen, "
+                             "the shipped icl_generalist.pt in any other layout)")
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder of run.mcap, the picture, logs")
     parser.add_argument("--seed", type=int, default=0, help="the sim's seed (start pose)")
     parser.add_argument("--layout", help="the sim's layout: kitchen, galley, island, tiny or gen:SEED "
                                          "(default: the checkpoint's)")
+    parser.add_argument("--loop-guard", action=argparse.BooleanOptionalAction, default=None,
+                        help="the policy node acts through its loop guard (default: as the checkpoint was "
+                             "checked in training, its config's check_loop_guard)")
     parser.add_argument("--max-steps", type=int, default=200, help="the policy's step limit")
     parser.add_argument("--timeout", type=float, default=240.0, help="seconds for the whole run")
     parser.add_argument("--domain-id", type=int, default=120 + os.getpid() % 100,
                         help="ROS domain of the demo (default: 120..219, away from the tests' 1..100)")
     args = parser.parse_args(argv)
-    if not args.checkpoint.is_file():
-        parser.error(f"checkpoint {str(args.checkpoint)!r} does not exist")
     if args.layout is not None:
-        from icl_sim_node.core.layouts import get_layout
         try:
             get_layout(args.layout)
         except ValueError as error:
             parser.error(f"--layout: {error}")
+    if args.checkpoint is None:
+        args.checkpoint = default_checkpoint(args.layout)
+    if not args.checkpoint.is_file():
+        parser.error(f"checkpoint {str(args.checkpoint)!r} does not exist")
     if args.max_steps <= 0 or args.timeout <= 0 or not 0 <= args.domain_id <= 232:
         parser.error(f"need --max-steps > 0, --timeout > 0 and --domain-id in 0..232, got "
                      f"{args.max_steps}, {args.timeout}, {args.domain_id}")
     return args
+
+
+def default_checkpoint(layout: str | None) -> Path:
+    """The shipped model for ``layout``: the paper's reproduction in its kitchen (or with no layout
+    given), the generalist anywhere else."""
+    from icl_policy_node.ros.shipped_checkpoint import (GENERALIST_CHECKPOINT, SHIPPED_CHECKPOINT,
+                                                        shipped_checkpoint_path)
+
+    return shipped_checkpoint_path(SHIPPED_CHECKPOINT if layout in (None, KITCHEN.name) else GENERALIST_CHECKPOINT)
 
 
 def _pictures(record: RunRecord, out: Path, instruction: str) -> tuple[Path, Path, int | None]:
@@ -302,14 +316,18 @@ def run_demo(args: argparse.Namespace) -> int:
     recording = out / "run.mcap"
     recording.unlink(missing_ok=True)
     trained = load_checkpoint(args.checkpoint).config  # the sim must render what the policy was trained on
+    loop_guard = trained.check_loop_guard if args.loop_guard is None else args.loop_guard
     print(f"ROS domain {args.domain_id}; node logs in {out / 'logs'}")
+    print(f"checkpoint {args.checkpoint}; layout {args.layout or trained.layout}; "
+          f"loop guard {'on' if loop_guard else 'off'}")
     with NodeProcesses(args.domain_id, out / "logs") as processes:
         processes.start("record", ["-o", str(recording)])
         processes.start("sim_node", ["--ros-args", "-p", f"seed:={args.seed}", "-p", f"layout:={args.layout or trained.layout}",
                                      "-p", f"image_size:={trained.image_size}"])
         processes.start("instruction_node")
         processes.start("policy_node", ["--ros-args", "-p", f"checkpoint:={args.checkpoint}",
-                                        "-p", f"max_steps:={args.max_steps}"])
+                                        "-p", f"max_steps:={args.max_steps}",
+                                        "-p", f"loop_guard:={str(loop_guard).lower()}"])
         observer = DemoObserver(args.domain_id)
         try:
             return _drive(observer, processes, args, recording)
