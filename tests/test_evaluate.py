@@ -40,6 +40,8 @@ def test_report_of_an_untrained_model(checkpoint_path: Path) -> None:
     assert set(report.per_object) == {"bread", "vase"}
     assert all(row["episodes"] == 3 for row in report.per_object.values())
     assert 0.0 <= report.spl <= report.success_rate <= 1.0
+    assert report.success_rate + report.failure_rate <= 1.0  # a wrong action is not a success
+    assert report.failure_rate == sum(row["failure_rate"] for row in report.per_object.values()) / 2
     assert 1 <= report.mean_length <= 30
     assert evaluate_module.evaluate(checkpoint_path, episodes=6, seed=1) == report  # seeded
     assert "bread" in report.table() and "SPL" in report.table()

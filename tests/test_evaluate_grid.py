@@ -85,7 +85,8 @@ def test_training_split_reads_the_configs_layouts_and_heldout_pairs() -> None:
     assert evaluate_module.training_split(CONFIG) == (("tiny",), ())
 
 
-def test_an_oracle_policy_succeeds_in_every_cell(checkpoint_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def captured_backends(monkeypatch: pytest.MonkeyPatch) -> list[InProcessBackend]:
+    """The evaluation backends built from now on, in order (the last one is playing)."""
     backends: list[InProcessBackend] = []
     original = InProcessBackend.from_config.__func__
 
@@ -93,16 +94,40 @@ def test_an_oracle_policy_succeeds_in_every_cell(checkpoint_path: Path, monkeypa
         backends.append(original(cls, *args, **kwargs))
         return backends[-1]
 
+    monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))
+    return backends
+
+
+def test_an_oracle_policy_succeeds_in_every_cell(checkpoint_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    backends = captured_backends(monkeypatch)
+
     def oracle_action(self: Policy, features: object, plan: object, guard: object = None) -> tuple[int, list[float]]:
         return backends[-1].episodes[0].oracle_actions()[0], []
 
-    monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))
     monkeypatch.setattr(Policy, "act_features", oracle_action)
     grid = evaluate_module.evaluate_grid(checkpoint_path, "gen:1001", TEMPLATES[:2], 2, stage=2, maxtime=200,
                                          objects=("bowl",))
-    assert [(e.object, e.receptacle, e.success) for e in grid.episodes] == [("bowl", "fridge", True),
-                                                                          ("bowl", "table", True)]
+    assert [(e.object, e.receptacle, e.success, e.failed) for e in grid.episodes] == [
+        ("bowl", "fridge", True, False), ("bowl", "table", True, False)]
     assert grid.summary()["overall"]["spl"] == pytest.approx(1.0)
+    assert grid.summary()["overall"]["failure_rate"] == 0.0
+
+
+def test_a_wrong_pick_ends_the_episode_and_counts_as_a_wrong_action(checkpoint_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    backends = captured_backends(monkeypatch)
+
+    def take_the_bread(self: Policy, features: object, plan: object, guard: object = None) -> tuple[int, list[float]]:
+        episode = backends[-1].episodes[0]  # told to take the bowl: the oracle of taking the bread instead
+        return episode.sampler.oracle(episode.plan.retarget("bread")).actions_from(episode.state, 0)[0], []
+
+    monkeypatch.setattr(Policy, "act_features", take_the_bread)
+    grid = evaluate_module.evaluate_grid(checkpoint_path, "gen:1001", TEMPLATES[:1], 2, stage=2, maxtime=200,
+                                         objects=("bowl",))
+    assert [(e.success, e.failed) for e in grid.episodes] == [(False, True), (False, True)]
+    assert all(e.length < 200 for e in grid.episodes)  # ended by the pick, not by the step limit
+    assert grid.summary()["per_object"]["bowl"]["failure_rate"] == 1.0
+    assert "wrong" in grid.tables().splitlines()[2]
 
 
 def test_cli_writes_the_json_report(checkpoint_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -50,17 +50,22 @@ SPLITS: tuple[str, ...] = (IN_DISTRIBUTION, HELDOUT_PAIR, HELDOUT_LAYOUT)
 
 
 class EpisodeResult(NamedTuple):
-    """One greedy episode: success, its SPL term, the agent's and the oracle's action counts."""
+    """One greedy episode: success, its SPL term, the agent's and the oracle's action counts, and
+    whether it failed on a wrong action (a pick, place or pour the plan does not make) rather than
+    succeeding or running out of steps."""
 
     success: bool
     spl: float
     length: int
     oracle_length: int
+    failed: bool
 
 
 @dataclass(frozen=True)
 class EvaluationReport:
-    """Results of :func:`evaluate`; ``per_object`` maps object -> {episodes, success_rate, spl}."""
+    """Results of :func:`evaluate`; ``per_object`` maps object -> {episodes, success_rate, spl,
+    failure_rate}; ``failure_rate``: the share of episodes ended by a wrong action (see
+    :class:`EpisodeResult`), the rest of the failures ran out of steps."""
 
     checkpoint: str
     layout: str
@@ -72,6 +77,7 @@ class EvaluationReport:
     spl: float
     mean_length: float
     mean_oracle_length: float  # the oracle's shortest action count from the start states
+    failure_rate: float
     per_object: dict[str, dict[str, float]]
     loop_guard: bool = False  # the policy acted through a LoopGuard (not plain greedy)
 
@@ -84,11 +90,12 @@ class EvaluationReport:
         lines = [f"{self.checkpoint} | layout {self.layout} | {self.poses} poses"
                  + (" | loop guard" if self.loop_guard else ""),
                  f"stage {self.stage}: {self.stage_text}",
-                 f"{'object':<12}{'episodes':>9}{'success':>9}{'SPL':>7}"]
+                 f"{'object':<12}{'episodes':>9}{'success':>9}{'SPL':>7}{'wrong':>7}"]
         for name, row in self.per_object.items():
-            lines.append(f"{name:<12}{row['episodes']:>9.0f}{row['success_rate']:>9.3f}{row['spl']:>7.3f}")
+            lines.append(f"{name:<12}{row['episodes']:>9.0f}{row['success_rate']:>9.3f}{row['spl']:>7.3f}"
+                         f"{row['failure_rate']:>7.3f}")
         lines.append(f"{'all':<12}{self.episodes:>9d}{self.success_rate:>9.3f}{self.spl:>7.3f}"
-                     f"   mean length {self.mean_length:.1f}")
+                     f"{self.failure_rate:>7.3f}   mean length {self.mean_length:.1f}")
         return "\n".join(lines)
 
 
@@ -105,6 +112,7 @@ class GridEpisode:
     spl: float
     length: int
     oracle_length: int
+    failed: bool  # ended by a wrong action (see EpisodeResult)
 
 
 @dataclass(frozen=True)
@@ -135,7 +143,8 @@ class GridReport:
     loop_guard: bool = False  # the policy acted through a LoopGuard (not plain greedy)
 
     def summary(self) -> dict[str, Any]:
-        """Rows ``{episodes, successes, success_rate, success_ci (95 % Wilson), spl, mean_length}``:
+        """Rows ``{episodes, successes, success_rate, success_ci (95 % Wilson), spl, mean_length,
+        failure_rate}`` (``failure_rate``: ended by a wrong action, see :class:`EpisodeResult`):
         ``overall``, and ``per_split`` / ``per_layout`` / ``per_object`` / ``per_receptacle``."""
         return {"overall": _row(self.episodes),
                 "per_split": {split: _row(e for e in self.episodes if e.split == split) for split in SPLITS},
@@ -170,7 +179,8 @@ def _row(episodes: Iterable[GridEpisode]) -> dict[str, Any]:
     return {"episodes": len(items), "successes": successes,
             "success_rate": successes / len(items) if items else 0.0,
             "success_ci": list(wilson_interval(successes, len(items))),
-            "spl": _mean(e.spl for e in items), "mean_length": _mean(e.length for e in items)}
+            "spl": _mean(e.spl for e in items), "mean_length": _mean(e.length for e in items),
+            "failure_rate": _mean(e.failed for e in items)}
 
 
 def _rows(episodes: Sequence[GridEpisode], key: Callable[[GridEpisode], str]) -> dict[str, dict[str, Any]]:
@@ -184,11 +194,12 @@ def _rows(episodes: Sequence[GridEpisode], key: Callable[[GridEpisode], str]) ->
 def _table(title: str, rows: dict[str, dict[str, Any]]) -> str:
     """One plain-text table of summary rows."""
     width = max(len(title), *map(len, rows)) + 2
-    lines = [f"{title:<{width}}{'episodes':>9}{'success':>9}{'95 % CI':>15}{'SPL':>7}{'length':>8}"]
+    lines = [f"{title:<{width}}{'episodes':>9}{'success':>9}{'95 % CI':>15}{'SPL':>7}{'length':>8}{'wrong':>7}"]
     for name, row in rows.items():
         low, high = row["success_ci"]
         lines.append(f"{name:<{width}}{row['episodes']:>9d}{row['success_rate']:>9.3f}"
-                     f"{f'{low:.2f}-{high:.2f}':>15}{row['spl']:>7.3f}{row['mean_length']:>8.1f}")
+                     f"{f'{low:.2f}-{high:.2f}':>15}{row['spl']:>7.3f}{row['mean_length']:>8.1f}"
+                     f"{row['failure_rate']:>7.3f}")
     return "\n".join(lines)
 
 
@@ -207,15 +218,15 @@ def play_episode(policy: Policy, backend: EnvBackend, plan: Plan, seed: int, lim
     one episode loop of :func:`evaluate` and :func:`evaluate_grid`."""
     features, start = backend.reset(0, plan, seed)
     optimal = start["shortest_path_length"]
-    success, length, guard = False, 0, LoopGuard() if loop_guard else None
+    success, failed, length, guard = False, False, 0, LoopGuard() if loop_guard else None
     while length < limit:
         action, _ = policy.act_features(features, plan, guard)
         result = backend.step(0, action)
         features, length = result.features, length + 1
         if result.terminated:
-            success = result.success
+            success, failed = result.success, not result.success
             break
-    return EpisodeResult(success, spl_term(success, optimal, length), length, optimal)
+    return EpisodeResult(success, spl_term(success, optimal, length), length, optimal, failed)
 
 
 def _load(checkpoint_path: str | Path, episodes: int, stage: int | None, device: str) -> tuple[Policy, int]:
@@ -282,10 +293,12 @@ def _evaluate_stage(policy: Policy, backend: EnvBackend, stage_index: int, names
                                           loop_guard))
     every = [item for rows in results.values() for item in rows]
     per_object = {name: {"episodes": float(len(rows)), "success_rate": _mean(r.success for r in rows),
-                         "spl": _mean(r.spl for r in rows)} for name, rows in results.items()}
+                         "spl": _mean(r.spl for r in rows), "failure_rate": _mean(r.failed for r in rows)}
+                  for name, rows in results.items()}
     return EvaluationReport(checkpoint, backend.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
                             _mean(r.success for r in every), _mean(r.spl for r in every), _mean(r.length for r in every),
-                            _mean(r.oracle_length for r in every), per_object, loop_guard)
+                            _mean(r.oracle_length for r in every), _mean(r.failed for r in every), per_object,
+                            loop_guard)
 
 
 def training_split(config: TrainConfig) -> tuple[tuple[str, ...], tuple[Pair, ...]]:
