@@ -186,3 +186,10 @@ def test_demo_rejects_a_missing_checkpoint_with_status_2(tmp_path):
 def test_demo_rejects_a_bad_layout_with_status_2_naming_it(tmp_path, layout, named):
     result = subprocess.run(demo_command(tmp_path, 1, "--layout", layout), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "--layout" in result.stderr and named in result.stderr, result.stderr
+
+
+@pytest.mark.parametrize("flag", ["--loop-guard=yes", "--no-loop-guard=1"])
+def test_demo_rejects_a_value_given_to_the_loop_guard_switch_with_status_2(tmp_path, flag):
+    result = subprocess.run(demo_command(tmp_path, 1, flag), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--loop-guard" in result.stderr and flag.split("=")[1] in result.stderr, \
+        result.stderr

@@ -250,22 +250,14 @@ def test_greedy_checks_feed_the_replay_buffer_only_when_asked(tmp_path: Path, en
                                                               monkeypatch: pytest.MonkeyPatch, feed: bool) -> None:
     from icl_policy_node.training.trainer import CurriculumTrainer
 
-    honest_check, honest_step = CurriculumTrainer._greedy_success, CurriculumTrainer._step_all
-    in_check, seen = [False], []
-
-    def check(self: CurriculumTrainer, *args: object) -> float:
-        in_check[0] = True
-        try:
-            return honest_check(self, *args)
-        finally:
-            in_check[0] = False
+    honest_step = CurriculumTrainer._step_all
+    in_check, seen = flag_greedy_checks(monkeypatch), []
 
     def step_all(self: CurriculumTrainer, episodes: list, envs: list, epsilon: float, n_step: object,
                  replay: object) -> dict:
         seen.append((in_check[0], replay is not None))
         return honest_step(self, episodes, envs, epsilon, n_step, replay)
 
-    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", check)
     monkeypatch.setattr(CurriculumTrainer, "_step_all", step_all)
     config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=30,
                          min_stage_episodes=10, epsilon_decay_fraction=0.2, greedy_check_every=10,
