@@ -8,6 +8,10 @@
   one float32 online forward over s and s' with autograd through both halves, ``unique(dim=0)``)
   against ``default`` (the preset's batch and update: one graph for Q(s, .) only, row-hash unique,
   bfloat16 autocast, Polyak target), in rounds that alternate the two; medians.
+* ``distinct_states``: the default update on *replayed* minibatches (rows drawn with replacement
+  from the kitchen's own transitions under random actions, as a replay buffer holds them: states
+  repeat) forwarding each distinct (state, instruction) once and gathering, against forwarding
+  every row (``row_by_row``); with the batches' distinct share; alternating rounds, medians.
 * ``update_precision``: the default preset's update at its batch in float32 against bfloat16
   autocast forced on (``native_bfloat16`` says whether this CPU has bfloat16 kernels; the trainer
   uses bfloat16 only where it does), and ``update_threads``: the default update with one torch
@@ -24,6 +28,7 @@ before and after each case: only numbers measured on an idle machine compare.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -41,9 +46,9 @@ from icl_bringup.core.bench import Figure, load_average, write_result
 from icl_instruction_node.core.parser import parse_instruction
 from icl_policy_node.core.devices import native_bfloat16
 from icl_policy_node.core.encoders import SimCNN, build_encoder
-from icl_policy_node.core.model import MultimodalQNetwork, build_q_network
+from icl_policy_node.core.model import MultimodalQNetwork, build_q_network, distinct_states
 from icl_policy_node.core.train_config import TrainConfig, preset
-from icl_policy_node.training import trainer as trainer_module
+from icl_policy_node.training import dqn as dqn_module, trainer as trainer_module
 from icl_policy_node.training.dqn import DQNLearner, double_dqn_targets
 from icl_policy_node.training.evaluate import evaluate
 from icl_policy_node.training.inprocess_backend import InProcessBackend
@@ -94,6 +99,48 @@ def _previous_forward(network: MultimodalQNetwork, features: torch.Tensor, token
     return network.q_from_text(features, network.encode_text(unique)[inverse])
 
 
+class RowByRowLearner(DQNLearner):
+    """The default update forwarding every minibatch row, repeated states included."""
+
+    def td_loss(self, batch: Batch) -> torch.Tensor:
+        gathered = dqn_module.distinct_states
+        dqn_module.distinct_states = lambda features, tokens: (torch.arange(len(tokens)),) * 2
+        try:
+            return super().td_loss(batch)
+        finally:
+            dqn_module.distinct_states = gathered
+
+
+def replayed_batches(backend: InProcessBackend, actions: np.ndarray, size: int, count: int) -> list[Batch]:
+    """``count`` minibatches of ``size`` rows drawn with replacement from the kitchen's transitions
+    under ``actions`` (n_steps x n_envs, stage-1 plan), the instructions and the rest of
+    :func:`random_batch`'s."""
+    plan = parse_instruction("find the bread")
+    features = [backend.reset(env, plan, env)[0] for env in range(backend.n_envs)]
+    states, next_states = [], []
+    for row in actions:
+        for env, action in enumerate(row):
+            result = backend.step(env, int(action))
+            states.append(features[env])
+            next_states.append(result.features)
+            features[env] = backend.reset(env, plan, env)[0] if result.terminated else result.features
+    states_array, next_array = np.stack(states), np.stack(next_states)
+    rng = np.random.default_rng(0)
+    batches = []
+    for _ in range(count):
+        rows = rng.integers(0, len(states), size)
+        batches.append(dataclasses.replace(random_batch(rng, size), features=states_array[rows],
+                                           next_features=next_array[rows]))
+    return batches
+
+
+def distinct_share(batches: list[Batch]) -> float:
+    """The mean share of distinct (state, instruction) rows in ``batches``' states."""
+    shares = [len(distinct_states(torch.from_numpy(b.features), torch.from_numpy(b.tokens))[0]) / len(b.tokens)
+              for b in batches]
+    return float(np.mean(shares))
+
+
 @contextmanager
 def previous_update(previous: bool) -> Iterator[None]:
     """Within the block, the trainer builds :class:`PreviousLearner` (``previous``) or the current one."""
@@ -114,14 +161,15 @@ def random_batch(rng: np.random.Generator, size: int) -> Batch:
                  rng.normal(size=(size, 128)).astype(np.float32), np.full(size, 0.9, dtype=np.float32))
 
 
-def make_learner(config: TrainConfig, previous: bool) -> DQNLearner:
-    """The learner of ``config`` (5 actions, random embeddings), the previous or the current update."""
+def make_learner(config: TrainConfig, previous: bool, learner: type[DQNLearner] = DQNLearner) -> DQNLearner:
+    """The learner of ``config`` (5 actions, random embeddings), the previous or the current update
+    (of class ``learner``)."""
     network = build_q_network(128, np.random.default_rng(0).normal(size=(40, 50)).astype(np.float32), 5)
     if previous:
         return PreviousLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
                                config.target_sync_updates)
-    return DQNLearner(network, config.optimizer, config.learning_rate, config.grad_clip, config.target_sync_updates,
-                      target_tau=config.target_tau, bf16=config.bf16_updates)
+    return learner(network, config.optimizer, config.learning_rate, config.grad_clip, config.target_sync_updates,
+                   target_tau=config.target_tau, bf16=config.bf16_updates)
 
 
 def update_rates(configs: dict[str, tuple[TrainConfig, bool]], updates: int, rounds: int) -> dict[str, float]:
@@ -130,10 +178,12 @@ def update_rates(configs: dict[str, tuple[TrainConfig, bool]], updates: int, rou
                          for name, (config, previous) in configs.items()}, updates, rounds)
 
 
-def time_updates(cases: dict[str, tuple[DQNLearner, int, int]], updates: int, rounds: int) -> dict[str, float]:
-    """Median updates/s per case (learner, batch size, torch threads) over alternating rounds."""
+def time_updates(cases: dict[str, tuple[DQNLearner, int, int]], updates: int, rounds: int,
+                 batches: list[Batch] | None = None) -> dict[str, float]:
+    """Median updates/s per case (learner, batch size, torch threads) over alternating rounds, on
+    four ``batches`` (default: :func:`random_batch` ones of each case's size)."""
     rng = np.random.default_rng(0)
-    batches = {name: [random_batch(rng, size) for _ in range(4)] for name, (_, size, _) in cases.items()}
+    batches = {name: batches or [random_batch(rng, size) for _ in range(4)] for name, (_, size, _) in cases.items()}
     times: dict[str, list[float]] = {name: [] for name in cases}
     threads = torch.get_num_threads()
     try:
@@ -216,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     step_rate(backend, actions, encode_every_step=False)  # warm-up: fills the feature cache
     cached = step_rate(backend, actions, encode_every_step=False)
     uncached = step_rate(backend, actions, encode_every_step=True)
+    replayed = replayed_batches(backend, actions, default.batch_size, 4)
     backend.close()
     result["env_steps_per_s"] = {"cached": round(cached), "render_encode": round(uncached),
                                  "speedup": round(cached / uncached, 1), "distinct_states": backend.cache_states()[backend.layout],
@@ -229,6 +280,14 @@ def main(argv: list[str] | None = None) -> int:
                                            round(rates["default"] * default.batch_size)],
         "speedup_samples": round(rates["default"] * default.batch_size / (rates["previous"] * previous.batch_size), 2),
         "load_before_after": [load, load_average()]}
+    load = load_average()
+    rates = time_updates({"row_by_row": (make_learner(default, False, RowByRowLearner), default.batch_size, args.threads),
+                          "distinct": (make_learner(default, False), default.batch_size, args.threads)},
+                         args.updates, args.rounds, replayed)
+    result["distinct_states"] = {"updates_per_s": {name: round(rate, 1) for name, rate in rates.items()},
+                                 "distinct_share": round(distinct_share(replayed), 3),
+                                 "speedup": round(rates["distinct"] / rates["row_by_row"], 2),
+                                 "load_before_after": [load, load_average()]}
     load = load_average()
     rates = time_updates({"float32": (forced_precision_learner(default, False), default.batch_size, args.threads),
                           "bfloat16": (forced_precision_learner(default, True), default.batch_size, args.threads)},
@@ -271,6 +330,9 @@ def main(argv: list[str] | None = None) -> int:
                        "rendering + encoding every step", result["env_steps_per_s"]["render_encode"]),
                 Figure("DQN update samples/s, default preset", updates["samples_per_s_previous_default"][1],
                        "samples/s", "the previous default's update", updates["samples_per_s_previous_default"][0]),
+                Figure("DQN updates/s on replayed minibatches, distinct states forwarded once",
+                       result["distinct_states"]["updates_per_s"]["distinct"], "updates/s", "every row forwarded",
+                       result["distinct_states"]["updates_per_s"]["row_by_row"]),
                 Figure("DQN update samples/s, float32 at the default batch",
                        result["update_precision"]["samples_per_s"]["float32"], "samples/s",
                        "bfloat16 autocast (native: %s)" % result["update_precision"]["native_bfloat16"],

@@ -40,5 +40,7 @@ def test_a_short_run_writes_every_case_against_its_baseline(tmp_path: Path) -> N
     assert result["update_precision"]["trainer_uses"] == (
         "bfloat16" if result["update_precision"]["native_bfloat16"] else "float32")
     assert len(result["update_threads"]["updates_per_s"]) in (1, 2)  # "1" and the CPU count (one key on 1 CPU)
-    assert [figure["baseline_value"] > 0 and figure["value"] > 0 for figure in result["headline"]] == [True] * 4
+    assert 0 < result["distinct_states"]["distinct_share"] < 1  # a random walk in the kitchen revisits states
+    assert set(result["distinct_states"]["updates_per_s"]) == {"row_by_row", "distinct"}
+    assert [figure["baseline_value"] > 0 and figure["value"] > 0 for figure in result["headline"]] == [True] * 5
     assert result["machine"]["cpus"] >= 1 and result["machine"]["cpu_model"]

@@ -50,6 +50,37 @@ def test_loss_is_huber_of_the_double_dqn_error() -> None:
     torch.testing.assert_close(learner.td_loss(batch), expected)
 
 
+
+def test_repeated_states_give_the_row_by_row_loss_and_gradient() -> None:
+    """A replayed minibatch repeats (state, instruction) pairs; the update forwards each once and
+    gathers, which must give the loss and every gradient of forwarding row by row."""
+    learner = make_learner()
+    small = make_batch(size=6)
+    picks = np.random.default_rng(1).integers(0, 6, 40)
+    next_picks = np.random.default_rng(2).integers(0, 6, 40)
+    tokens = small.tokens[picks]
+    tokens[::5] = small.tokens[0]  # the same state under another instruction is another row
+    batch = Batch(small.features[picks], tokens, np.random.default_rng(3).integers(0, 3, 40),
+                  np.random.default_rng(4).normal(size=40).astype(np.float32), small.next_features[next_picks],
+                  small.discounts[picks])
+    features, next_features, ids = (torch.from_numpy(a) for a in (batch.features, batch.next_features, batch.tokens))
+    q = torch.cat([learner.online(features[i:i + 1], ids[i:i + 1]) for i in range(40)])
+    with torch.no_grad():
+        next_online = torch.cat([learner.online(next_features[i:i + 1], ids[i:i + 1]) for i in range(40)])
+        next_target = torch.cat([learner.target(next_features[i:i + 1], ids[i:i + 1]) for i in range(40)])
+    targets = double_dqn_targets(torch.from_numpy(batch.rewards), torch.from_numpy(batch.discounts), next_online,
+                                 next_target)
+    expected = torch.nn.functional.huber_loss(q.gather(1, torch.from_numpy(batch.actions)[:, None]).squeeze(1),
+                                              targets)
+    expected.backward()
+    expected_grads = [p.grad.clone() for p in learner.online.parameters()]
+    learner.online.zero_grad()
+    loss = learner.td_loss(batch)
+    loss.backward()
+    torch.testing.assert_close(loss, expected)
+    for parameter, grad in zip(learner.online.parameters(), expected_grads):
+        torch.testing.assert_close(parameter.grad, grad)
+
 @pytest.mark.slow
 def test_updates_fit_a_fixed_batch_and_sync_the_target() -> None:
     learner = make_learner(optimizer="adam", learning_rate=1e-3, target_sync_updates=5)

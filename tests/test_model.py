@@ -105,10 +105,21 @@ def test_unique_rows_matches_torch_unique(monkeypatch: pytest.MonkeyPatch) -> No
     expected, _ = torch.unique(ids, dim=0, return_inverse=True)
     assert sorted(map(tuple, unique.tolist())) == sorted(map(tuple, expected.tolist()))
     # a hash collision (all multipliers equal here, so permuted rows collide) falls back to unique(dim=0)
-    monkeypatch.setattr(model, "_HASH_MULTIPLIERS", torch.ones(64, dtype=torch.long))
+    monkeypatch.setattr(model, "_hash_multipliers", lambda width, device: torch.ones(width, dtype=torch.long))
     swapped = torch.tensor([[3, 5, 0], [5, 3, 0], [3, 5, 0]])
     unique, inverse = model.unique_rows(swapped)
     assert torch.equal(unique[inverse], swapped) and len(unique) == 2
+
+
+def test_distinct_states_compare_features_bit_for_bit_and_the_instruction_too() -> None:
+    from icl_policy_node.core.model import distinct_states
+
+    features = torch.tensor([[0.5, 1.0], [0.5, 1.0], [0.5, 1.0 + 2**-20], [0.5, 1.0], [0.5, 1.0]])
+    ids = torch.tensor([[1, 2], [1, 2], [1, 2], [3, 0], [1, 2]])
+    first, inverse = distinct_states(features, ids)
+    assert len(first) == 3  # a nearly equal feature and another instruction are other states
+    assert torch.equal(features[first][inverse], features) and torch.equal(ids[first][inverse], ids)
+    assert inverse[0] == inverse[1] == inverse[4] and len({int(inverse[0]), int(inverse[2]), int(inverse[3])}) == 3
 
 
 def test_forward_is_text_features_then_q_from_text(embedding: np.ndarray) -> None:

@@ -83,7 +83,8 @@ def test_missing_then_corrupt_checkpoint_is_waited_out_then_each_good_file_is_lo
         plan_pub.publish(String(data=paper_plan_json()))
         ros_client.spin_until(lambda: "does not exist" in policy.log(), 60, "the missing-file message")
         path.write_bytes(b"not a checkpoint" * 100)
-        ros_client.spin_until(lambda: "corrupt" in policy.log(), 30, "the corrupt-file message")
+        # the message itself: the test's folder name has "corrupt" in it, which the node logs at start
+        ros_client.spin_until(lambda: "it is corrupt or truncated" in policy.log(), 30, "the corrupt-file message")
         assert policy.alive() and not actions_of(received), "no policy, no action"
         temporary = tmp_path / ".model.pt.tmp"
         shutil.copyfile(tiny_checkpoint, temporary)

@@ -9,6 +9,7 @@ Q(s, a) = V(s) + A(s, a) - mean_a A(s, a). The head grows between curriculum sta
 from __future__ import annotations
 
 import copy
+import functools
 from typing import Sequence
 
 import numpy as np
@@ -17,8 +18,6 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
 PAD_ID = 0  # the vocabulary's padding id (icl_instruction_node.core.tokenizer.Vocabulary.PAD_ID)
-#: Fixed random odd multipliers of :func:`unique_rows`' row hash (one per token position).
-_HASH_MULTIPLIERS = torch.randint(0, 2**62, (64,), generator=torch.Generator().manual_seed(0)) * 2 + 1
 
 
 class MultimodalQNetwork(nn.Module):
@@ -99,20 +98,47 @@ class MultimodalQNetwork(nn.Module):
         self.advantage = grown
 
 
+@functools.lru_cache(maxsize=16)
+def _hash_multipliers(width: int, device: torch.device) -> torch.Tensor:
+    """Fixed random odd int64 multipliers of :func:`distinct_rows`' row hash, one per column."""
+    generator = torch.Generator().manual_seed(0)
+    return (torch.randint(0, 2**62, (width,), generator=generator) * 2 + 1).to(device)
+
+
+def _first_rows(inverse: torch.Tensor, n_distinct: int) -> torch.Tensor:
+    """For each distinct row, the index of one row that has it (the last, as ``scatter_`` keeps)."""
+    first = torch.empty(n_distinct, dtype=torch.long, device=inverse.device)
+    return first.scatter_(0, inverse, torch.arange(len(inverse), device=inverse.device))
+
+
+def distinct_rows(rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(first, inverse)`` of the rows of ``rows`` (B x W int64): ``rows[first]`` holds each
+    distinct row once and ``rows[first][inverse]`` equals ``rows``.
+
+    Like ``torch.unique(rows, dim=0, return_inverse=True)`` up to the order of the distinct rows,
+    ~11x faster (54 against 600 us for 512 rows of 16): each row is hashed to one int64, and a hash
+    collision (checked exactly) falls back to ``unique(dim=0)``.
+    """
+    keys = (rows * _hash_multipliers(rows.shape[1], rows.device)).sum(dim=1)
+    distinct, inverse = torch.unique(keys, return_inverse=True)
+    first = _first_rows(inverse, len(distinct))
+    if not torch.equal(rows[first][inverse], rows):
+        distinct, inverse = torch.unique(rows, dim=0, return_inverse=True)
+        first = _first_rows(inverse, len(distinct))
+    return first, inverse
+
+
 def unique_rows(tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``torch.unique(tokens, dim=0, return_inverse=True)`` up to the order of the unique rows, ~11x
-    faster (54 against 600 us for 512 rows): rows are hashed to one int64 each (exact: a hash
-    collision falls back to ``unique(dim=0)``)."""
-    if tokens.shape[1] > len(_HASH_MULTIPLIERS):
-        return torch.unique(tokens, dim=0, return_inverse=True)
-    multipliers = _HASH_MULTIPLIERS[: tokens.shape[1]].to(tokens.device)
-    keys, inverse = torch.unique((tokens * multipliers).sum(dim=1), return_inverse=True)
-    first = torch.empty(len(keys), dtype=torch.long, device=tokens.device).scatter_(
-        0, inverse, torch.arange(len(tokens), device=tokens.device))
-    unique = tokens[first]
-    if not torch.equal(unique[inverse], tokens):
-        return torch.unique(tokens, dim=0, return_inverse=True)
-    return unique, inverse
+    """The distinct rows of ``tokens`` (B x T int64) and each row's index among them (:func:`distinct_rows`)."""
+    first, inverse = distinct_rows(tokens)
+    return tokens[first], inverse
+
+
+def distinct_states(features: torch.Tensor, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`distinct_rows` of (image features, instruction) pairs, compared bit for bit: replayed
+    minibatches repeat states a lot (the kitchen is a grid), and each distinct one needs one forward."""
+    bits = features.float().contiguous().view(torch.int32).to(torch.int64)
+    return distinct_rows(torch.cat([bits, tokens], dim=1))
 
 
 def build_q_network(feature_dim: int, embedding_matrix: np.ndarray, n_actions: int,

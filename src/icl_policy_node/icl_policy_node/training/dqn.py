@@ -20,7 +20,7 @@ from torch.nn import functional as F
 
 from icl_policy_node.core.devices import native_bfloat16
 from icl_policy_node.core.train_config import OPTIMIZERS
-from icl_policy_node.core.model import MultimodalQNetwork, make_target
+from icl_policy_node.core.model import MultimodalQNetwork, distinct_states, make_target
 from icl_policy_node.training.replay_buffer import Batch, RehearsalBatch
 
 
@@ -102,15 +102,20 @@ class DQNLearner:
         """Huber loss between Q(s, a) and the Double-DQN target (no gradient through the target).
 
         s and s' share the instruction, so the online network encodes it once; only Q(s, .) keeps
-        an autograd graph (the next-state passes of online and target run without one).
+        an autograd graph (the next-state passes of online and target run without one). Each pass
+        runs once per distinct (state, instruction) of the minibatch (:func:`distinct_states`) and
+        its rows are gathered back: the same loss and gradient at a fraction of the matrix work.
         """
         features, next_features, tokens = map(self._tensor, (batch.features, batch.next_features, batch.tokens))
+        first, inverse = distinct_states(features, tokens)
+        next_first, next_inverse = distinct_states(next_features, tokens)
         with torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
             text = self.online.text_features(tokens)
-            q = self.online.q_from_text(features, text)
+            q = self.online.q_from_text(features[first], text[first])[inverse]
             with torch.no_grad():
-                next_q_online = self.online.q_from_text(next_features, text)
-                next_q_target = self.target(next_features, tokens)
+                next_states, next_text = next_features[next_first], text[next_first]
+                next_q_online = self.online.q_from_text(next_states, next_text)[next_inverse]
+                next_q_target = self.target(next_states, tokens[next_first])[next_inverse]
         next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
                                      next_q_online, next_q_target.float())
