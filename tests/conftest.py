@@ -4,6 +4,7 @@ processes and clients) and :mod:`policy_fixtures` (training settings, graph help
 """
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterator
@@ -12,6 +13,11 @@ import pytest
 
 if TYPE_CHECKING:
     from ros_harness import TestClient
+
+# One torch thread in every test process and in the processes they start (``torch_threads = 0``,
+# the trainer's default, reads it): two pytest-xdist workers share the machine's cores, and two
+# processes spinning OpenMP threads on the same cores slow each other down many times over.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(scope="session", autouse=True)

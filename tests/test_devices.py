@@ -73,3 +73,25 @@ def test_checkpoints_hold_cpu_tensors_and_load_with_map_location(tmp_path: Path,
     loaded = load_checkpoint(path, map_location=torch.device("cpu"))
     assert seen == [torch.device("cpu")]
     assert all(value.device.type == "cpu" for value in loaded.model_state.values())
+
+
+def test_torch_threads_zero_is_omp_num_threads_else_one_per_cpu(monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    from icl_policy_node.core.devices import resolve_threads
+
+    assert resolve_threads(3) == 3  # asked for: taken as it is
+    monkeypatch.setenv("OMP_NUM_THREADS", "5")
+    assert resolve_threads(0) == 5
+    for unusable in ("0", "two", "", "-1"):  # not a positive integer: one per CPU this process may use
+        monkeypatch.setenv("OMP_NUM_THREADS", unusable)
+        assert resolve_threads(0) == len(os.sched_getaffinity(0))
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert resolve_threads(0) == len(os.sched_getaffinity(0))
+
+
+def test_a_negative_torch_threads_is_refused_by_name() -> None:
+    from icl_policy_node.core.train_config import ConfigError, TrainConfig
+
+    with pytest.raises(ConfigError, match="torch_threads"):
+        TrainConfig(torch_threads=-1)

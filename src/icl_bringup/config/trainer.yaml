@@ -83,5 +83,5 @@
     runs_dir: runs
     checkpoint_every: 500
     final_eval_episodes: 100
-    torch_threads: 1
+    torch_threads: 0              # 0: OMP_NUM_THREADS where set, else one per CPU
     device: auto

@@ -1,9 +1,12 @@
-"""Where the networks run: ``auto`` (the GPU when torch sees one, else the CPU), ``cpu`` or ``cuda``.
+"""Where the networks run: ``auto`` (the GPU when torch sees one, else the CPU), ``cpu`` or ``cuda``;
+and on how many CPU threads (:func:`resolve_threads`).
 
 Nothing else in the package assumes CUDA: the trainer, ``icl evaluate`` and the policy node all
 resolve their ``device`` setting here, and checkpoints hold CPU tensors whatever device wrote them.
 """
 from __future__ import annotations
+
+import os
 
 import torch
 
@@ -47,3 +50,15 @@ def native_bfloat16(device: torch.device) -> bool:
     if device.type == "cpu":
         return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
     return False
+
+
+def resolve_threads(requested: int) -> int:
+    """Torch's intra-op threads for a ``torch_threads`` setting: ``requested``, or for 0 the
+    ``OMP_NUM_THREADS`` environment variable where it is a positive integer, else one per CPU this
+    process may run on (a training run then uses the whole machine)."""
+    if requested > 0:
+        return requested
+    from_environment = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if from_environment.isdigit() and int(from_environment) > 0:
+        return int(from_environment)
+    return len(os.sched_getaffinity(0))

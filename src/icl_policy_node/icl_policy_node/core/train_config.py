@@ -148,7 +148,8 @@ class TrainConfig:
     checkpoint_every: int = parameter(500, "episodes between checkpoints (and one at each stage end)", low=1)
     final_eval_episodes: int = parameter(100, "greedy held-out episodes of every stage's text on the final model, "
                                               "for summary.json (0: none)", low=0)
-    torch_threads: int = parameter(1, "intra-op threads of torch", low=1)
+    torch_threads: int = parameter(0, "intra-op threads of torch (0: OMP_NUM_THREADS where set, else one per "
+                                      "CPU; not part of a run's identity)", low=0)
     device: str = parameter("auto", "auto (a GPU when torch sees one), cpu, cuda or cuda:N; not part of a run's "
                                     "identity")
 

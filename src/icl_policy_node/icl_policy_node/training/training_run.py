@@ -24,7 +24,7 @@ from icl_instruction_node.core.tokenizer import Vocabulary, build_vocabulary
 
 from icl_common.core.atomic_files import write_text_atomically
 from icl_policy_node.core.checkpoint import load_checkpoint
-from icl_policy_node.core.devices import resolve_device
+from icl_policy_node.core.devices import resolve_device, resolve_threads
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training.curriculum import heldout_pairs, training_layouts, training_plans
 from icl_policy_node.core.encoders import FrozenEncoder, build_encoder, load_encoder
@@ -38,7 +38,7 @@ LOG = logging.getLogger("icl.train")
 CONFIG_FILE = "config.json"
 SUMMARY_FILE = "summary.json"
 #: Fields a resumed run may change: where it runs, not what it computes.
-RUNTIME_FIELDS: tuple[str, ...] = ("device",)
+RUNTIME_FIELDS: tuple[str, ...] = ("device", "torch_threads")
 
 #: Builds the environment backend of a run from its config and frozen encoder.
 BackendFactory = Callable[[TrainConfig, FrozenEncoder], EnvBackend]
@@ -187,7 +187,7 @@ def start_run(config: TrainConfig, progress_callback: ProgressCallback | None = 
     """Parse the instruction, build the encoder, create the run folder and train every stage."""
     started = time.perf_counter()
     resolve_device(config.device)  # a missing GPU fails before any work
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(resolve_threads(config.torch_threads))
     config, plan = check_config(config)
     encoder, pretrained = prepare_encoder(config)
     run_dir = run_dir or Path(config.runs_dir) / run_name(config)
@@ -234,7 +234,7 @@ def resume_run(run_dir: Path, asked: dict[str, Any] | None = None, progress_call
         raise ResumeError(f"run {str(run_dir)!r} has no checkpoint to resume from ({latest} is missing)")
     device = resolve_device(config.device)
     checkpoint = load_checkpoint(latest, map_location=device)
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(resolve_threads(config.torch_threads))
     plan = Plan.from_dict(checkpoint.plan)
     encoder = build_encoder(checkpoint.encoder_name, checkpoint.encoder_state)
     backend = backend_factory(config, encoder)
