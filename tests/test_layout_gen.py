@@ -26,10 +26,19 @@ SEEDS = [*GEN_TRAIN_SEEDS[:100], *GEN_HELDOUT_SEEDS[:100]]
 SOLVED_SEEDS = SEEDS[::2]
 
 
-def test_200_seeds_are_valid_and_100_solvable_for_every_template() -> None:
+def test_200_seeds_are_valid() -> None:
     """Each of 200 seeds builds a valid kitchen (``get_layout`` validates: bounds, all 23 objects,
     furniture against the walls and tables off them, items on item surfaces, a free cell beside
-    every item and piece, one connected free floor), and in 100 of them every template is solvable.
+    every item and piece, one connected free floor), of every size and shape."""
+    layouts = [get_layout(f"gen:{seed}") for seed in SEEDS]
+    assert all(set(layout.objects) == set(ALL_OBJECTS) for layout in layouts)
+    assert {side for layout in layouts for side in (layout.width - 2, layout.height - 2)} == set(range(MIN_SIDE, MAX_SIDE + 1))
+    assert {len(layout.walls) > 4 for layout in layouts} == {True, False}  # an L-shaped room has more wall blocks
+
+
+@pytest.mark.parametrize("part", range(4))
+def test_100_seeds_are_solvable_for_every_template(part: int) -> None:
+    """In 100 of the 200 kitchens (in four parts of 25, which run in parallel) every template is solvable.
 
     The templates: find X and go to X for all 23 objects; find X, take it; find X, take it, go to R;
     and find X, take it, go to R, place it in/on/under R for all 12 x 11 (X, R). :func:`solving_poses`
@@ -40,15 +49,11 @@ def test_200_seeds_are_valid_and_100_solvable_for_every_template() -> None:
     confirms it with full searches. Visibility is measured on the segmentation render, so reaching
     every object also shows that every segmentation id is drawn.
     """
-    layouts = [get_layout(f"gen:{seed}") for seed in SEEDS]
-    assert all(set(layout.objects) == set(ALL_OBJECTS) for layout in layouts)
-    assert {side for layout in layouts for side in (layout.width - 2, layout.height - 2)} == set(range(MIN_SIDE, MAX_SIDE + 1))
-    assert {len(layout.walls) > 4 for layout in layouts} == {True, False}  # an L-shaped room has more wall blocks
-    for seed in SOLVED_SEEDS:
+    for seed in SOLVED_SEEDS[part::4]:
         with KitchenWorld(WorldConfig(layout=f"gen:{seed}", image_size=16, render_cache_size=0)) as world:
             poses = solving_poses(world)
             holdable = sum(can_hold(receptacle, item) for item in PICKABLE for receptacle in RECEPTACLES)
-            assert len(poses) == len(ALL_OBJECTS) + len(PICKABLE) + holdable
+            assert len(poses) == len(ALL_OBJECTS) + len(PICKABLE) + holdable, seed
 
 
 def test_the_oracle_solves_the_longest_templates_from_every_start() -> None:

@@ -11,6 +11,7 @@ once per state and cached, so stepping through states seen before costs no rende
 from __future__ import annotations
 
 import math
+import threading
 import random
 from collections import OrderedDict
 from dataclasses import dataclass, replace
@@ -237,30 +238,47 @@ V = TypeVar("V")
 
 
 class LRUCache(Generic[K, V]):
-    """A dict that keeps its ``capacity`` most recently used entries (0 keeps none)."""
+    """A dict that keeps its ``capacity`` most recently used entries (0 keeps none); thread-safe
+    (the visibility caches are shared by every world of a layout in the process)."""
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
         self._entries: OrderedDict[K, V] = OrderedDict()
+        self._lock = threading.Lock()
 
     def get(self, key: K) -> V | None:
         """The entry for ``key`` (now most recent), or None."""
-        value = self._entries.get(key)
-        if value is not None:
-            self._entries.move_to_end(key)
-        return value
+        with self._lock:
+            value = self._entries.get(key)
+            if value is not None:
+                self._entries.move_to_end(key)
+            return value
 
     def put(self, key: K, value: V) -> None:
         """Store ``value`` under ``key``, dropping the least recently used entry when full."""
         if self.capacity == 0:
             return
-        self._entries[key] = value
-        self._entries.move_to_end(key)
-        if len(self._entries) > self.capacity:
-            self._entries.popitem(last=False)
+        with self._lock:
+            self._entries[key] = value
+            self._entries.move_to_end(key)
+            if len(self._entries) > self.capacity:
+                self._entries.popitem(last=False)
 
     def __len__(self) -> int:
         return len(self._entries)
+
+
+#: Layout name -> the visibility of each sighted state measured in this process. It depends on the
+#: layout and the state only, so every world of a layout shares it: measuring renders an image, and
+#: the oracle's searches, evaluations and tests build many worlds of the same layouts.
+_SHARED_VISIBILITY: dict[str, LRUCache[WorldState, dict[str, VisibleObject]]] = {}
+_SHARED_VISIBILITY_LOCK = threading.Lock()
+
+
+def shared_visibility(layout: str) -> LRUCache[WorldState, dict[str, VisibleObject]]:
+    """The process's visibility cache of ``layout`` (made on first use)."""
+    with _SHARED_VISIBILITY_LOCK:
+        return _SHARED_VISIBILITY.setdefault(layout, LRUCache(VISIBILITY_CACHE_SIZE))
 
 
 @dataclass(frozen=True)
@@ -344,7 +362,7 @@ class KitchenWorld:
             self._homes[item] = self._slot(container, len(self._residents[container]) - 1)
         self.scene = Scene(self.layout, self._homes)
         self._frames: LRUCache[WorldState, tuple[np.ndarray, np.ndarray]] = LRUCache(self.config.render_cache_size)
-        self._visibility: LRUCache[WorldState, dict[str, VisibleObject]] = LRUCache(VISIBILITY_CACHE_SIZE)
+        self._visibility = shared_visibility(self.config.layout)
         self._rng = random.Random(self.config.seed)
         self._acts: dict[int, Callable[[WorldState], tuple[WorldState, StepOutcome]]] = {
             Action.PICK: self._pick, Action.PLACE: self._place, Action.FILL: self._fill, Action.POUR: self._pour,
