@@ -243,3 +243,22 @@ def test_every_layout_builds_and_renders() -> None:
         with KitchenWorld(WorldConfig(layout=name, image_size=32)) as kitchen:
             assert kitchen.render().shape == (32, 32, 3)
             assert len(kitchen.free_cells()) >= 30
+
+
+def test_worlds_of_one_layout_share_their_visibility_and_other_layouts_do_not(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second world of a layout reads the visibility the first measured (no render), and gives the
+    same answer as measuring; a world of another layout measures its own."""
+    with KitchenWorld(WorldConfig(layout="tiny", image_size=16)) as first:
+        state = WorldState(first.free_poses()[3])
+        measured = first.visible(state)
+    with KitchenWorld(WorldConfig(layout="tiny", image_size=16, seed=5)) as second, \
+            KitchenWorld(WorldConfig(layout="kitchen", image_size=16)) as other:
+        renders: list[str] = []
+        for world, name in ((second, "tiny"), (other, "kitchen")):
+            original = world._measure_visibility
+            monkeypatch.setattr(world, "_measure_visibility",
+                                lambda s, original=original, name=name: renders.append(name) or original(s))
+        assert second.visible(state) == measured and renders == []
+        assert KitchenWorld._measure_visibility(second, state) == measured  # measuring anew agrees
+        other.visible(WorldState(other.free_poses()[0]))
+        assert renders == ["kitchen"]
