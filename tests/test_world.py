@@ -11,6 +11,7 @@ from icl_sim_node.core.layouts import LAYOUTS
 from icl_sim_node.core.objects import SEG_IDS
 from icl_sim_node.core.world import (
     MIN_PIXEL_FRACTION, REACH_DISTANCE, VISIBILITY_DISTANCE, Action, KitchenWorld, Pose, WorldConfig, WorldState,
+    shared_visibility,
 )
 
 # Landmarks of the paper's "kitchen" layout (grid cells): the table covers x 8..11, y 10..11,
@@ -246,19 +247,16 @@ def test_every_layout_builds_and_renders() -> None:
 
 
 def test_worlds_of_one_layout_share_their_visibility_and_other_layouts_do_not(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A second world of a layout reads the visibility the first measured (no render), and gives the
-    same answer as measuring; a world of another layout measures its own."""
+    """A second world of a layout reads the visibility the first measured (no render), which is what
+    measuring gives; a world of another layout has a cache of its own."""
     with KitchenWorld(WorldConfig(layout="tiny", image_size=16)) as first:
         state = WorldState(first.free_poses()[3])
         measured = first.visible(state)
     with KitchenWorld(WorldConfig(layout="tiny", image_size=16, seed=5)) as second, \
             KitchenWorld(WorldConfig(layout="kitchen", image_size=16)) as other:
-        renders: list[str] = []
-        for world, name in ((second, "tiny"), (other, "kitchen")):
-            original = world._measure_visibility
-            monkeypatch.setattr(world, "_measure_visibility",
-                                lambda s, original=original, name=name: renders.append(name) or original(s))
+        renders: list[WorldState] = []
+        original = second._measure_visibility
+        monkeypatch.setattr(second, "_measure_visibility", lambda s: renders.append(s) or original(s))
         assert second.visible(state) == measured and renders == []
         assert KitchenWorld._measure_visibility(second, state) == measured  # measuring anew agrees
-        other.visible(WorldState(other.free_poses()[0]))
-        assert renders == ["kitchen"]
+        assert other._visibility is shared_visibility("kitchen") is not shared_visibility("tiny")

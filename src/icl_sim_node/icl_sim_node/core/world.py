@@ -268,17 +268,24 @@ class LRUCache(Generic[K, V]):
         return len(self._entries)
 
 
+#: Layouts whose visibility caches a process keeps (the most recently used; a world holds its own
+#: layout's cache while it lives).
+SHARED_VISIBILITY_LAYOUTS = 64
 #: Layout name -> the visibility of each sighted state measured in this process. It depends on the
 #: layout and the state only, so every world of a layout shares it: measuring renders an image, and
 #: the oracle's searches, evaluations and tests build many worlds of the same layouts.
-_SHARED_VISIBILITY: dict[str, LRUCache[WorldState, dict[str, VisibleObject]]] = {}
+_SHARED_VISIBILITY: LRUCache[str, LRUCache[WorldState, dict[str, VisibleObject]]] = LRUCache(SHARED_VISIBILITY_LAYOUTS)
 _SHARED_VISIBILITY_LOCK = threading.Lock()
 
 
 def shared_visibility(layout: str) -> LRUCache[WorldState, dict[str, VisibleObject]]:
     """The process's visibility cache of ``layout`` (made on first use)."""
     with _SHARED_VISIBILITY_LOCK:
-        return _SHARED_VISIBILITY.setdefault(layout, LRUCache(VISIBILITY_CACHE_SIZE))
+        cache = _SHARED_VISIBILITY.get(layout)
+        if cache is None:
+            cache = LRUCache(VISIBILITY_CACHE_SIZE)
+            _SHARED_VISIBILITY.put(layout, cache)
+        return cache
 
 
 @dataclass(frozen=True)
