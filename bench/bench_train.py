@@ -191,7 +191,7 @@ def time_updates(cases: dict[str, tuple[DQNLearner, int, int]], updates: int, ro
             for name, (learner, _, case_threads) in cases.items():
                 torch.set_num_threads(case_threads)
                 start = time.perf_counter()
-                for batch in batches[name] * 3 if warm_up else (batches[name][i % 4] for i in range(updates)):
+                for batch in batches[name] if warm_up else (batches[name][i % 4] for i in range(updates)):
                     learner.update(batch)
                 if not warm_up:
                     times[name].append(updates / (time.perf_counter() - start))

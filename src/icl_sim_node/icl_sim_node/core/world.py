@@ -11,8 +11,8 @@ once per state and cached, so stepping through states seen before costs no rende
 from __future__ import annotations
 
 import math
-import threading
 import random
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from enum import IntEnum
