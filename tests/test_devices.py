@@ -90,8 +90,23 @@ def test_torch_threads_zero_is_omp_num_threads_else_one_per_cpu(monkeypatch: pyt
     assert resolve_threads(0) == len(os.sched_getaffinity(0))
 
 
-def test_a_negative_torch_threads_is_refused_by_name() -> None:
+@pytest.mark.parametrize("threads", [-1, 10**30])
+def test_a_torch_threads_out_of_range_is_refused_by_name(threads: int) -> None:
+    """Negative, or so large that ``torch.set_num_threads`` would overflow: the trainer's and the
+    policy node's configs both refuse it."""
+    from icl_policy_node.core.policy_config import PolicyNodeConfig
     from icl_policy_node.core.train_config import ConfigError, TrainConfig
 
     with pytest.raises(ConfigError, match="torch_threads"):
-        TrainConfig(torch_threads=-1)
+        TrainConfig(torch_threads=threads)
+    with pytest.raises(ValueError, match="torch_threads"):
+        PolicyNodeConfig(torch_threads=threads)
+
+
+def test_train_cli_with_a_huge_torch_threads_is_exit_2_naming_it(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from icl_policy_node.training.train_cli import main
+
+    assert main(["--set", f"torch_threads={10**30}", "--runs-dir", str(tmp_path), "--no-progress"]) == 2
+    assert "torch_threads must be in [0, 1024]" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir()), "nothing started"

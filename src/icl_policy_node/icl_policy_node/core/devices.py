@@ -11,6 +11,9 @@ import os
 import torch
 
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+#: The most torch threads a ``torch_threads`` setting may ask for (``torch.set_num_threads`` overflows
+#: on huge values).
+MAX_TORCH_THREADS = 1024
 
 
 class DeviceError(ValueError):

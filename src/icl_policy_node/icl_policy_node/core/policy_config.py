@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from icl_common.core import topics
 from icl_common.core.parameters import check_bounds, parameter
 
+from icl_policy_node.core.devices import MAX_TORCH_THREADS
+
 #: The policy node's modes (``mode`` parameter; docs/graph.md).
 MODES = ("sim", "camera")
 #: The ``camera_qos`` choices (the keys of ``icl_common.ros.nodes.SUBSCRIPTION_QOS_CHOICES``).
@@ -42,7 +44,8 @@ class PolicyNodeConfig:
         5.0, "seconds to wait for the sim's answer to an action before acting on the next frame", above=0.0,
         live="at once")
     torch_threads: int = parameter(
-        1, "intra-op threads of the MDQN (more only slow one frame down on a busy CPU)", low=1)
+        1, "intra-op threads of the MDQN (more only slow one frame down on a busy CPU)", low=1,
+        high=MAX_TORCH_THREADS)
     device: str = parameter("auto", "where the encoder and the MDQN run: auto (a GPU if torch sees one), cpu, "
                                     "cuda or cuda:N; one that is not there stops the node at start")
     mode: str = parameter(

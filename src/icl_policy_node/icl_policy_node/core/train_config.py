@@ -17,7 +17,7 @@ from icl_instruction_node.core.parser import PAPER_INSTRUCTION
 from icl_sim_node.core.layouts import GEN_HELDOUT_SEEDS, GEN_PREFIX, GEN_TRAIN_SEEDS, parse_layouts
 from icl_sim_node.core.rewards import SHAPED_REWARD, RewardConfig
 
-from icl_policy_node.core.devices import DEVICES
+from icl_policy_node.core.devices import DEVICES, MAX_TORCH_THREADS
 from icl_policy_node.core.feature_history import MAX_HISTORY_FRAMES
 
 ENCODERS: tuple[str, ...] = ("sim", "resnet18")
@@ -149,7 +149,8 @@ class TrainConfig:
     final_eval_episodes: int = parameter(100, "greedy held-out episodes of every stage's text on the final model, "
                                               "for summary.json (0: none)", low=0)
     torch_threads: int = parameter(0, "intra-op threads of torch (0: OMP_NUM_THREADS where set, else one per "
-                                      "CPU; not part of a run's identity)", low=0)
+                                      "CPU; not part of a run's identity)", low=0,
+                                   high=MAX_TORCH_THREADS)
     device: str = parameter("auto", "auto (a GPU when torch sees one), cpu, cuda or cuda:N; not part of a run's "
                                     "identity")
 

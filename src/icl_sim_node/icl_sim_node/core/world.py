@@ -674,7 +674,8 @@ class KitchenWorld:
         return self._frame(self._state)[1]
 
     def cache_info(self) -> dict[str, int]:
-        """How many camera frames and visibility measurements are cached."""
+        """How many camera frames this world caches, and visibility measurements its layout's
+        shared cache holds (every world of the layout in the process adds to it)."""
         return {"frames": len(self._frames), "visibility": len(self._visibility)}
 
     def render_state(self, state: WorldState | Sequence) -> np.ndarray:
