@@ -1,11 +1,15 @@
 """The loop guard: plain greedy on new views, the best untried action on a view seen before, the
-least-tried once all were tried; and what it buys the shipped model in a kitchen it never saw."""
+least-tried once all were tried; and what it buys the shipped model in a kitchen it never saw.
+The cycle watch: a situation seen before, and that a frozen greedy policy that comes back to one
+never succeeds."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from icl_policy_node.core.loop_guard import LoopGuard, observation_key
+from icl_instruction_node.core.parser import parse_instruction
+from icl_policy_node.core.loop_guard import CycleWatch, LoopGuard, observation_key
+from icl_policy_node.core.policy import Policy
 from icl_policy_node.training.evaluate import evaluate
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 
@@ -14,6 +18,43 @@ SHIPPED_MODEL = shipped_checkpoint_path()
 
 def view(number: int) -> np.ndarray:
     return np.full(4, number, dtype=np.float32)
+
+
+def test_a_cycle_is_a_situation_seen_before_in_state_progress_and_model_input() -> None:
+    watch, here = CycleWatch(), ("kitchen", 1, 2, 0)
+    assert not watch.revisits(here, 0, view(1))
+    assert not watch.revisits(here, 1, view(1))  # more of the task done: another situation
+    assert not watch.revisits(here, 0, view(2))  # another model input (a frame history)
+    assert not watch.revisits(("kitchen", 1, 3, 0), 0, view(1))
+    assert watch.revisits(here, 0, view(1))
+    assert not any(watch.revisits(None, 0, view(1)) for _ in range(3))  # no state key: the state is unknown
+
+
+def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_never_succeeds() -> None:
+    """What ``check_cycle_stop`` rests on, on the shipped model in its kitchen (held-out poses):
+    from a revisit on, the episode only goes where it has been, and neither succeeds nor fails."""
+    from icl_sim_node.core.episode import StartSampler, TaskEpisode
+    from icl_sim_node.core.world import KitchenWorld, WorldConfig
+
+    policy = Policy.from_checkpoint(SHIPPED_MODEL)
+    world = KitchenWorld(WorldConfig(layout="kitchen", image_size=policy.config.image_size))
+    episode, rng, cycled = TaskEpisode(world, sampler=StartSampler(world)), np.random.default_rng(7), 0
+    for _ in range(40):
+        episode.reset(policy.plan, rng, "heldout")
+        watch, before, after, ended = CycleWatch(), set(), set(), False
+        for _ in range(120):
+            situation = (world.state_key(episode.state), episode.subtask_index)
+            image = world.render_state(episode.state)
+            (after if after else before).add(situation)
+            if watch.revisits(*situation, image) and not after:
+                after.add(situation)
+            ended = episode.step(policy.act(image, policy.plan)[0]).terminated
+            if ended:
+                break
+        if after:
+            cycled += 1
+            assert not ended and after <= before  # the cycle: never anywhere new, never over
+    assert cycled > 0  # the shipped model does loop from some held-out poses
 
 
 def test_new_views_get_the_greedy_action_and_a_seen_view_the_best_untried_one() -> None:

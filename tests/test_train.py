@@ -142,6 +142,9 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "stage_retries=1e9999"], "stage_retries"),
     (["--set", "guide_loop_guard=sometimes"], "bad value for guide_loop_guard"),
     (["--set", "check_loop_guard=2"], "bad value for check_loop_guard"),
+    (["--set", "check_cycle_stop=maybe"], "bad value for check_cycle_stop"),
+    (["--set", "check_confirm_episodes=-1"], "check_confirm_episodes"),
+    (["--set", "check_confirm_episodes=half"], "bad value for check_confirm_episodes"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
@@ -327,6 +330,44 @@ def test_checks_stop_early_only_when_they_can_neither_pass_nor_beat_the_best(tmp
             assert best is not None and row["greedy_success"] <= best and row["episodes"] <= config.success_window
         best = row["greedy_success"] if best is None else max(best, row["greedy_success"])
     assert stage["greedy_success_rate"] == best
+
+
+@pytest.mark.slow
+def test_cycle_stop_changes_no_check_outcome_only_how_many_steps_the_checks_play(tmp_path: Path,
+                                                                               encoder_file: Path) -> None:
+    """With the checks kept out of the replay buffer, a run with and without ``check_cycle_stop``
+    is the same run: the same checks, successes and training episodes; only the checks' steps differ."""
+    runs = {}
+    for cut in (False, True):
+        config = tiny_config(tmp_path / str(cut), encoder_file, instruction="find the bread", stage_episodes=80,
+                             min_stage_episodes=10, epsilon_decay_fraction=0.2, greedy_check_every=10,
+                             success_threshold=1.0, greedy_check_replay=False, check_confirm_episodes=0,
+                             maxtime=60, check_cycle_stop=cut)
+        run_dir = start_run(config, show_progress=False).run_dir
+        runs[cut] = (read_metrics(run_dir / "checks.csv"), read_metrics(run_dir / "metrics.csv"))
+    (checks_off, rows_off), (checks_on, rows_on) = runs[False], runs[True]
+    same = ("stage_episode", "episodes", "greedy_success")
+    assert [[row[k] for k in same] for row in checks_on] == [[row[k] for k in same] for row in checks_off]
+    assert all(on["env_steps"] <= off["env_steps"] for on, off in zip(checks_on, checks_off))
+    assert sum(row["env_steps"] for row in checks_on) < sum(row["env_steps"] for row in checks_off)
+    same = ("object", "return", "length", "success")
+    assert [[row[k] for k in same] for row in rows_on] == [[row[k] for k in same] for row in rows_off]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("confirm", [0, 30])
+def test_a_passing_check_plays_on_and_the_stage_exits_on_all_its_episodes(tmp_path: Path, encoder_file: Path,
+                                                                           confirm: int) -> None:
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=200,
+                         min_stage_episodes=10, epsilon_decay_fraction=0.05, greedy_check_every=10,
+                         success_threshold=0.0, check_confirm_episodes=confirm)  # the first check passes
+    (stage,) = start_run(config, show_progress=False).stages
+    (run_dir,) = tmp_path.iterdir()
+    (check,) = read_metrics(run_dir / "checks.csv")
+    assert check["episodes"] == stage["check_episodes"] == config.success_window + confirm
+    assert stage["greedy_success_rate"] == check["greedy_success"]
+    assert round(check["greedy_success"] * check["episodes"]) == pytest.approx(
+        check["greedy_success"] * check["episodes"])  # a share of all its episodes
 
 
 @pytest.mark.slow

@@ -73,6 +73,8 @@
     check_loop_guard: false      # the greedy checks act through a loop guard (as the policy node's loop_guard)
     stage_retries: 2
     check_early_stop: false
+    check_cycle_stop: true       # a check episode whose situation comes back fails there (it would loop)
+    check_confirm_episodes: 100  # a passing check plays this many more; all together must pass
     policy_network: online
     reward:
       step_penalty: -0.05

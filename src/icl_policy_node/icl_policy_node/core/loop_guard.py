@@ -12,12 +12,17 @@ as without it.
 It is a recovery behaviour of the policy (like a navigation stack's recoveries when the robot
 is stuck), not part of the learned MDQN: ``icl evaluate`` reports with and without it, the
 policy node turns it on with its ``loop_guard`` parameter, and training never uses it.
+
+:class:`CycleWatch` is the same fact used the other way round, by the trainer's greedy checks:
+once a frozen greedy policy's whole situation (the world's state, the task's progress and the
+model's input) comes back, the episode repeats that cycle until its step limit and fails, so a
+check can count it as failed there instead of playing the cycle out.
 """
 from __future__ import annotations
 
 import hashlib
 from collections import Counter
-from typing import Sequence
+from typing import Hashable, Sequence
 
 import numpy as np
 
@@ -60,3 +65,23 @@ class LoopGuard:
             self.overrides += 1
         tried[action] += 1
         return action
+
+
+class CycleWatch:
+    """Per-episode record of a frozen greedy policy's situations; :meth:`revisits` says when one
+    comes back (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._seen: set[tuple[Hashable, int, bytes]] = set()
+
+    def revisits(self, state_key: Hashable | None, progress: int, model_input: np.ndarray) -> bool:
+        """Record the situation (``state_key`` of the world, ``progress`` = subtasks done, the
+        model's ``model_input``); True if the episode was in it before. A backend that gives no
+        state key (None) never revisits: the world's state is then unknown."""
+        if state_key is None:
+            return False
+        situation = (state_key, progress, observation_key(model_input))
+        if situation in self._seen:
+            return True
+        self._seen.add(situation)
+        return False

@@ -137,6 +137,15 @@ class TrainConfig:
                                       "the previous stage's checkpoint (the best attempt is kept)", low=0)
     check_early_stop: bool = parameter(False, "a greedy check stops once it can neither pass nor beat the "
                                               "stage's best check (its episodes go to training instead)")
+    check_cycle_stop: bool = parameter(True, "a greedy-check episode ends as failed once its situation comes "
+                                             "back (the world's state, the task's progress and the model's "
+                                             "input): a frozen greedy policy then repeats the cycle until "
+                                             "maxtime, so the check's successes are the same in fewer steps "
+                                             "(not with check_loop_guard, whose choices depend on the past)")
+    check_confirm_episodes: int = parameter(100, "episodes a greedy check that passes plays on with the same "
+                                                 "weights; the stage exits only if all its episodes together "
+                                                 "still pass (0: a check of success_window episodes decides)",
+                                            low=0)
     policy_network: str = parameter("online", "the weights that act, are checked and kept: online, or target "
                                               "(Polyak)", choices=POLICY_NETWORKS)
     # reward (DESIGN.md): the paper's values with positive shaping; `--set reward.shaping=neutral`

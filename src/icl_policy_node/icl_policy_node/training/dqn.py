@@ -166,9 +166,12 @@ class DQNLearner:
         return self.epsilon_greedy(self.q_values(features, tokens, network), epsilon, rng)
 
     def epsilon_greedy(self, q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
-        """Epsilon-greedy actions from N rows of :meth:`q_values`, over the allowed actions only."""
+        """Epsilon-greedy actions from N rows of :meth:`q_values`, over the allowed actions only
+        (``rng`` is drawn from only when ``epsilon`` > 0)."""
         allowed = self.allowed.cpu().numpy()
         greedy = np.where(allowed, q_values, -np.inf).argmax(axis=1)
+        if epsilon <= 0.0:  # greedy: draws nothing, so a greedy episode's length never shifts the stream
+            return greedy
         explore = rng.random(len(greedy)) < epsilon
         return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)
 

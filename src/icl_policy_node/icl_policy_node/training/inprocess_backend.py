@@ -109,7 +109,7 @@ class InProcessBackend:
             raise RuntimeError(f"environment {env} was stepped after its episode ended; reset it first")
         return StepResult(place.features(episode.state), step.reward, step.terminated, step.event.success,
                           {"event": step.outcome.event, "subtask_index": step.event.subtask_index,
-                           "reason": step.event.reason})
+                           "reason": step.event.reason, "state_key": place.world.state_key(episode.state)})
 
     def close(self) -> None:
         """Release every layout's PyBullet client."""

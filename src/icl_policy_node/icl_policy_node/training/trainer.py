@@ -45,7 +45,7 @@ from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_sta
                                                   stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.feature_history import newest_frame
-from icl_policy_node.core.loop_guard import LoopGuard, guard_rows
+from icl_policy_node.core.loop_guard import CycleWatch, LoopGuard, guard_rows
 from icl_policy_node.training.guide import StageGuide
 from icl_policy_node.training.history_backend import with_feature_history
 from icl_policy_node.core.encoders import FrozenEncoder
@@ -139,6 +139,7 @@ class _Episode:
     guiding: bool = False  # the guide still acts
     guide_guard: LoopGuard | None = None  # the guide's loop guard (``guide_loop_guard``)
     policy_guard: LoopGuard | None = None  # the stage policy's in a greedy check (``check_loop_guard``)
+    cycle: CycleWatch | None = None  # a greedy check's, with ``check_cycle_stop``
     steps: int = 0
     total_reward: float = 0.0
 
@@ -243,13 +244,17 @@ class CurriculumTrainer:
         probability ``guide_fraction`` once the stage has a guide."""
         layout = self.layouts[int(self.rng.integers(len(self.layouts)))] if len(self.layouts) > 1 else None
         plan_index = int(self.rng.integers(len(stage.plans)))
-        features, _ = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
+        features, info = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
         tokens = self.stage_tokens[self.progress.stage_position][plan_index]
         guided = training and self.guide is not None and bool(self.rng.random() < self.config.guide_fraction)
         guide_guard = LoopGuard() if guided and self.config.guide_loop_guard else None
         policy_guard = LoopGuard() if not training and self.config.check_loop_guard else None
+        cycle = None
+        if not training and policy_guard is None and self.config.check_cycle_stop:
+            cycle = CycleWatch()
+            cycle.revisits(info.get("state_key"), 0, features)
         return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided,
-                        guide_guard, policy_guard)
+                        guide_guard, policy_guard, cycle)
 
     def _stage_guide(self, stage: Stage) -> StageGuide | None:
         """The guide of a later stage (``guide_fraction`` > 0): the previous stage's checkpoint, frozen."""
@@ -407,7 +412,7 @@ class CurriculumTrainer:
             episode.total_reward += result.reward
             episode.features = result.features
             episode.guiding = episode.guiding and not self.guide.hands_over(result.info)
-            over = result.terminated or episode.steps >= self.config.maxtime
+            over = result.terminated or episode.steps >= self.config.maxtime or self._cycles(episode, result)
             transitions += n_step.push(env, features[row], tokens[row], int(actions[row]), result.reward,
                                        result.features, result.terminated, over)
             ended[env] = result if over else None
@@ -415,6 +420,13 @@ class CurriculumTrainer:
             replay.add(*(np.array(column) for column in zip(*transitions)))
         self.progress.env_steps += len(envs)
         return ended
+
+    @staticmethod
+    def _cycles(episode: _Episode, result: StepResult) -> bool:
+        """True if a greedy-check episode with ``check_cycle_stop`` came back to a situation it was
+        in before: it would repeat the cycle until ``maxtime`` and fail, so it fails now."""
+        return episode.cycle is not None and episode.cycle.revisits(
+            result.info.get("state_key"), result.info.get("subtask_index", 0), result.features)
 
     def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger, best: float | None) -> float:
         """Success of the frozen greedy policy over ``success_window`` episodes from training poses.
@@ -426,7 +438,12 @@ class CurriculumTrainer:
         budget; a check that the budget's rest cannot fit plays only that rest. With
         ``check_loop_guard`` each check episode acts through its own loop guard (what the policy
         node's ``loop_guard`` and ``icl evaluate --loop-guard`` run), so the exit and the kept
-        weights are judged as that policy.
+        weights are judged as that policy; without it, ``check_cycle_stop`` fails an episode as
+        soon as it would only repeat itself (:class:`CycleWatch`).
+
+        A check that passes plays ``check_confirm_episodes`` more with the same weights and returns
+        the success over all its episodes: the first check of a stage to pass is the luckiest of
+        its checks, so it alone over-states what the weights do elsewhere.
 
         With ``check_early_stop`` a check stops as soon as it can neither pass nor beat ``best``
         (the stage's best check so far): its episodes in flight are abandoned (and counted as
@@ -434,10 +451,16 @@ class CurriculumTrainer:
         ``best``, so it changes neither the exit, the kept weights nor the learning rate).
         """
         replay_or_none = replay if self.config.greedy_check_replay else None
-        progress, n_envs = self.progress, self.backend.n_envs
-        size = min(self.config.success_window, stage.episode_budget - progress.stage_played)
-        start_steps, successes, finished, stopped = progress.env_steps, 0, 0, False
-        while finished < size and not stopped:
+        progress, n_envs, config = self.progress, self.backend.n_envs, self.config
+        budget_left = stage.episode_budget - progress.stage_played
+        size = min(config.success_window, budget_left)
+        confirm = min(config.check_confirm_episodes, budget_left - size)
+        start_steps, successes, finished, stopped, active = progress.env_steps, 0, 0, False, []
+        while not stopped:
+            if finished == size:
+                if not confirm or successes / size < config.success_threshold:
+                    break
+                size, confirm = size + confirm, 0  # it passed: the same weights play on
             n_step, episodes = self._fresh_episodes(stage, 0, training=False)
             active = list(range(min(n_envs, size - finished)))
             while active:
@@ -457,8 +480,8 @@ class CurriculumTrainer:
                           "episodes": played, "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
                           "check_episodes": progress.check_episodes, "wall_time": self._wall_time(),
                           "complete": int(not stopped)}, progress.episodes)
-        LOG.info("%s after %d episodes: greedy success %s%.3f", stage.name, progress.stage_episodes,
-                 "at most " if stopped else "", rate)
+        LOG.info("%s after %d episodes: greedy success %s%.3f over %d episodes", stage.name, progress.stage_episodes,
+                 "at most " if stopped else "", rate, size)
         return rate
 
     def _check_is_moot(self, most_successes: int, size: int, best: float | None) -> bool:
