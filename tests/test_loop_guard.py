@@ -22,17 +22,18 @@ def view(number: int) -> np.ndarray:
 
 def test_a_cycle_is_a_situation_seen_before_in_state_progress_and_model_input() -> None:
     watch, here = CycleWatch(), ("kitchen", 1, 2, 0)
-    assert not watch.revisits(here, 0, view(1))
-    assert not watch.revisits(here, 1, view(1))  # more of the task done: another situation
-    assert not watch.revisits(here, 0, view(2))  # another model input (a frame history)
-    assert not watch.revisits(("kitchen", 1, 3, 0), 0, view(1))
-    assert watch.revisits(here, 0, view(1))
-    assert not any(watch.revisits(None, 0, view(1)) for _ in range(3))  # no state key: the state is unknown
+    assert watch.earlier_visit(here, 0, view(1), 0) is None
+    assert watch.earlier_visit(here, 1, view(1), 1) is None  # more of the task done: another situation
+    assert watch.earlier_visit(here, 0, view(2), 2) is None  # another model input (a frame history)
+    assert watch.earlier_visit(("kitchen", 1, 3, 0), 0, view(1), 3) is None
+    assert watch.earlier_visit(here, 0, view(1), 4) == 0
+    assert watch.earlier_visit(here, 0, view(1), 9) == 0  # the first visit's step
+    assert all(watch.earlier_visit(None, 0, view(1), step) is None for step in range(3))  # no state key
 
 
-def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_never_succeeds() -> None:
+def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_repeats_its_steps_since_and_never_ends() -> None:
     """What ``check_cycle_stop`` rests on, on the shipped model in its kitchen (held-out poses):
-    from a revisit on, the episode only goes where it has been, and neither succeeds nor fails."""
+    after a revisit, every step (situation, action, reward) is the one a period earlier."""
     from icl_sim_node.core.episode import StartSampler, TaskEpisode
     from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
@@ -41,19 +42,22 @@ def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_never_succeeds() 
     episode, rng, cycled = TaskEpisode(world, sampler=StartSampler(world)), np.random.default_rng(7), 0
     for _ in range(40):
         episode.reset(policy.plan, rng, "heldout")
-        watch, before, after, ended = CycleWatch(), set(), set(), False
-        for _ in range(120):
-            situation = (world.state_key(episode.state), episode.subtask_index)
-            image = world.render_state(episode.state)
-            (after if after else before).add(situation)
-            if watch.revisits(*situation, image) and not after:
-                after.add(situation)
-            ended = episode.step(policy.act(image, policy.plan)[0]).terminated
-            if ended:
-                break
-        if after:
+        watch, steps, cycle, ended = CycleWatch(), [], None, False
+        watch.earlier_visit(world.state_key(episode.state), 0, world.render_state(episode.state), 0)
+        while len(steps) < 120 and not ended:
+            action = policy.act(world.render_state(episode.state), policy.plan)[0]
+            result = episode.step(action)
+            ended = result.terminated
+            steps.append((world.state_key(episode.state), episode.subtask_index, action, result.reward))
+            earlier = watch.earlier_visit(*steps[-1][:2], world.render_state(episode.state), len(steps))
+            if cycle is None and earlier is not None:
+                cycle = (earlier, len(steps))
+        if cycle is not None:
             cycled += 1
-            assert not ended and after <= before  # the cycle: never anywhere new, never over
+            first, revisit = cycle
+            period = revisit - first
+            assert not ended
+            assert all(steps[k] == steps[k - period] for k in range(revisit, len(steps)))
     assert cycled > 0  # the shipped model does loop from some held-out poses
 
 

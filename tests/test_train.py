@@ -5,6 +5,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -352,6 +353,35 @@ def test_cycle_stop_changes_no_check_outcome_only_how_many_steps_the_checks_play
     assert sum(row["env_steps"] for row in checks_on) < sum(row["env_steps"] for row in checks_off)
     same = ("object", "return", "length", "success")
     assert [[row[k] for k in same] for row in rows_on] == [[row[k] for k in same] for row in rows_off]
+
+
+@pytest.mark.slow
+def test_cycle_stop_feeds_the_replay_buffer_what_playing_the_cycle_out_would_have(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one check of a stage (10 training episodes, then 20 check episodes): the rows it adds
+    to the replay buffer are the same with and without ``check_cycle_stop``, in fewer steps."""
+    from icl_policy_node.training.replay_buffer import ReplayBuffer
+
+    in_check, added = flag_greedy_checks(monkeypatch), []
+    honest_add = ReplayBuffer.add
+
+    def add(self: ReplayBuffer, *columns: object) -> None:
+        if in_check[0]:
+            added.extend(tuple(np.asarray(column[i]).tobytes() for column in columns) for i in range(len(columns[0])))
+        honest_add(self, *columns)
+
+    monkeypatch.setattr(ReplayBuffer, "add", add)
+    rows, steps = {}, {}
+    for cut in (False, True):
+        added.clear()
+        config = tiny_config(tmp_path / str(cut), encoder_file, instruction="find the bread", stage_episodes=30,
+                             min_stage_episodes=10, epsilon_decay_fraction=0.2, greedy_check_every=10,
+                             success_threshold=1.0, check_confirm_episodes=0, maxtime=60, check_cycle_stop=cut)
+        run_dir = start_run(config, show_progress=False).run_dir
+        (check,) = read_metrics(run_dir / "checks.csv")
+        rows[cut], steps[cut] = sorted(added), check["env_steps"]
+    assert rows[True] == rows[False] and len(rows[True]) >= steps[False]
+    assert steps[True] < steps[False]
 
 
 @pytest.mark.slow

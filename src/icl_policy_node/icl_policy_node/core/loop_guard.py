@@ -15,8 +15,8 @@ policy node turns it on with its ``loop_guard`` parameter, and training never us
 
 :class:`CycleWatch` is the same fact used the other way round, by the trainer's greedy checks:
 once a frozen greedy policy's whole situation (the world's state, the task's progress and the
-model's input) comes back, the episode repeats that cycle until its step limit and fails, so a
-check can count it as failed there instead of playing the cycle out.
+model's input) comes back, the episode repeats the steps since its first visit until its step
+limit and fails, so a check can count it as failed there instead of playing the cycle out.
 """
 from __future__ import annotations
 
@@ -68,20 +68,22 @@ class LoopGuard:
 
 
 class CycleWatch:
-    """Per-episode record of a frozen greedy policy's situations; :meth:`revisits` says when one
-    comes back (see the module docstring)."""
+    """Per-episode record of a frozen greedy policy's situations; :meth:`earlier_visit` says when
+    one comes back (see the module docstring)."""
 
     def __init__(self) -> None:
-        self._seen: set[tuple[Hashable, int, bytes]] = set()
+        self._first: dict[tuple[Hashable, int, bytes], int] = {}
 
-    def revisits(self, state_key: Hashable | None, progress: int, model_input: np.ndarray) -> bool:
-        """Record the situation (``state_key`` of the world, ``progress`` = subtasks done, the
-        model's ``model_input``); True if the episode was in it before. A backend that gives no
-        state key (None) never revisits: the world's state is then unknown."""
+    def earlier_visit(self, state_key: Hashable | None, progress: int, model_input: np.ndarray,
+                      step: int) -> int | None:
+        """Record that after ``step`` actions the episode is in this situation (``state_key`` of the
+        world, ``progress`` = subtasks done, the model's ``model_input``); returns after how many
+        actions it was in it before, or None. A backend that gives no state key (None) never
+        revisits: the world's state is then unknown."""
         if state_key is None:
-            return False
+            return None
         situation = (state_key, progress, observation_key(model_input))
-        if situation in self._seen:
-            return True
-        self._seen.add(situation)
-        return False
+        earlier = self._first.get(situation)
+        if earlier is None:
+            self._first[situation] = step
+        return earlier

@@ -140,8 +140,9 @@ class TrainConfig:
     check_cycle_stop: bool = parameter(True, "a greedy-check episode ends as failed once its situation comes "
                                              "back (the world's state, the task's progress and the model's "
                                              "input): a frozen greedy policy then repeats the cycle until "
-                                             "maxtime, so the check's successes are the same in fewer steps "
-                                             "(not with check_loop_guard, whose choices depend on the past)")
+                                             "maxtime, so the check's successes, and the transitions it "
+                                             "feeds the replay buffer, are the same in fewer steps (not with "
+                                             "check_loop_guard, whose choices depend on the past)")
     check_confirm_episodes: int = parameter(100, "episodes a greedy check that passes plays on with the same "
                                                  "weights; the stage exits only if all its episodes together "
                                                  "still pass (0: a check of success_window episodes decides)",

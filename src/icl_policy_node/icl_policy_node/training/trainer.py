@@ -140,6 +140,7 @@ class _Episode:
     guide_guard: LoopGuard | None = None  # the guide's loop guard (``guide_loop_guard``)
     policy_guard: LoopGuard | None = None  # the stage policy's in a greedy check (``check_loop_guard``)
     cycle: CycleWatch | None = None  # a greedy check's, with ``check_cycle_stop``
+    trail: list[tuple] = field(default_factory=list)  # its steps: (features, tokens, action, reward, next features)
     steps: int = 0
     total_reward: float = 0.0
 
@@ -252,7 +253,7 @@ class CurriculumTrainer:
         cycle = None
         if not training and policy_guard is None and self.config.check_cycle_stop:
             cycle = CycleWatch()
-            cycle.revisits(info.get("state_key"), 0, features)
+            cycle.earlier_visit(info.get("state_key"), 0, features, 0)
         return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided,
                         guide_guard, policy_guard, cycle)
 
@@ -412,9 +413,13 @@ class CurriculumTrainer:
             episode.total_reward += result.reward
             episode.features = result.features
             episode.guiding = episode.guiding and not self.guide.hands_over(result.info)
-            over = result.terminated or episode.steps >= self.config.maxtime or self._cycles(episode, result)
-            transitions += n_step.push(env, features[row], tokens[row], int(actions[row]), result.reward,
-                                       result.features, result.terminated, over)
+            over = result.terminated or episode.steps >= self.config.maxtime
+            step = (features[row], tokens[row], int(actions[row]), result.reward, result.features)
+            cycle_from = None if over else self._cycle_from(episode, step, result)
+            transitions += n_step.push(env, *step, result.terminated, over)
+            if cycle_from is not None:
+                transitions += self._play_out_cycle(env, episode, cycle_from, n_step)
+                over = True
             ended[env] = result if over else None
         if transitions and replay is not None:
             replay.add(*(np.array(column) for column in zip(*transitions)))
@@ -422,11 +427,25 @@ class CurriculumTrainer:
         return ended
 
     @staticmethod
-    def _cycles(episode: _Episode, result: StepResult) -> bool:
-        """True if a greedy-check episode with ``check_cycle_stop`` came back to a situation it was
-        in before: it would repeat the cycle until ``maxtime`` and fail, so it fails now."""
-        return episode.cycle is not None and episode.cycle.revisits(
-            result.info.get("state_key"), result.info.get("subtask_index", 0), result.features)
+    def _cycle_from(episode: _Episode, step: tuple, result: StepResult) -> int | None:
+        """For a greedy-check episode with ``check_cycle_stop``: record ``step`` and, if it came back
+        to a situation it was in before, after how many actions it was there first (else None)."""
+        if episode.cycle is None:
+            return None
+        episode.trail.append(step)
+        return episode.cycle.earlier_visit(result.info.get("state_key"), result.info.get("subtask_index", 0),
+                                           result.features, episode.steps)
+
+    def _play_out_cycle(self, env: int, episode: _Episode, start: int, n_step: NStepAccumulator) -> list[tuple]:
+        """The transitions the rest of a cycling check episode would give until ``maxtime``: its steps
+        since it was first in the situation it came back to, over and over (a frozen greedy policy
+        in a deterministic world repeats them exactly). So the replay buffer gets what playing on
+        would have given it, without the steps."""
+        cycle, rest = episode.trail[start:], self.config.maxtime - episode.steps
+        transitions = []
+        for k in range(rest):
+            transitions += n_step.push(env, *cycle[k % len(cycle)], False, k == rest - 1)
+        return transitions
 
     def _greedy_success(self, stage: Stage, replay: ReplayBuffer, logger: MetricsLogger, best: float | None) -> float:
         """Success of the frozen greedy policy over ``success_window`` episodes from training poses.
