@@ -12,8 +12,9 @@ Q-values its checked weights gave them; that share of every later minibatch's ro
 Q-values by distillation (saved as ``rehearsal.npz`` in the run folder, for resume). With
 ``guide_fraction`` > 0 the previous stage's kept weights roll in that share of a later stage's
 training episodes (:mod:`icl_policy_node.training.guide`).
-A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes) reaches ``success_threshold``;
-one that runs out of budget keeps the weights of its best greedy check. The budget counts every
+A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes,
+then ``check_confirm_episodes`` more once those pass) reaches ``success_threshold`` over all its
+episodes; one that runs out of budget keeps the weights of its best greedy check. The budget counts every
 episode the agent plays: training episodes and greedy-check episodes. The trainer writes
 ``metrics.csv`` (one row per training episode), ``checks.csv`` (one row per greedy check),
 TensorBoard scalars, ``curves/stage<k>.png`` and checkpoints into the run folder, and calls an
