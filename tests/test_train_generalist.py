@@ -24,9 +24,11 @@ from policy_fixtures import tiny_config
 PAIRS = (("bread", "fridge"), ("bread", "table"), ("vase", "fridge"), ("vase", "table"))
 #: The tiny run's (object initial, length, success) per episode with learning off (learning_starts
 #: beyond the run), recorded with the trainer before layouts and instruction sets were added (and
-#: without the guide, whose draw per training episode is part of the stream).
-UNCHANGED_EPISODES = ("v3s b5s b3s v9s v5s v4s b3s b15s v5s b4s v25. v25. v25. b3s v4s v25. v25. v2s v12s b2s b1. "
-                      "b1. v11. v13. b17s v8. b13s v25. b21. v1. b19. v1. v25. b25. v9. b25. b25. v25. b25. b25. ")
+#: without the guide, whose draw per training episode is part of the stream). Re-recorded in
+#: session 12 from the 21st episode on, the first after a greedy check: greedy steps stopped
+#: drawing from the stream (``epsilon_greedy`` at epsilon 0); the first 20 are as recorded.
+UNCHANGED_EPISODES = ("v3s b5s b3s v9s v5s v4s b3s b15s v5s b4s v25. v25. v25. b3s v4s v25. v25. v2s v12s b2s v1. "
+                      "b1. b4s v2s b13s b5s v13. v25. b1. b25. v9. v7. v6. v2. b2s b1. b25. b25. b19. v4s ")
 
 
 def instruction_file(folder: Path, texts: list[str]) -> str:
