@@ -35,9 +35,10 @@ class LayoutWorld:
     cache: FeatureCache
     episodes: list[TaskEpisode]
 
-    def features(self, state: WorldState) -> np.ndarray:
-        """Frozen features of ``state`` (rendered and encoded on the first visit only)."""
-        return self.cache.features(self.world.state_key(state), lambda: self.world.render_state(state))
+    def observe(self, state: WorldState) -> tuple[np.ndarray, tuple]:
+        """Frozen features of ``state`` (rendered and encoded on the first visit only) and its state key."""
+        key = self.world.state_key(state)
+        return self.cache.features(key, lambda: self.world.render_state(state)), key
 
 
 class InProcessBackend:
@@ -95,8 +96,9 @@ class InProcessBackend:
         self._current[env] = place
         episode = place.episodes[env]
         state = episode.reset(plan, np.random.default_rng(seed), self.start_set)
-        return place.features(state), {"start_pose": state.pose.to_dict(), "state_key": place.world.state_key(state),
-                                       "shortest_path_length": episode.shortest, "layout": place.world.layout.name}
+        features, key = place.observe(state)
+        return features, {"start_pose": state.pose.to_dict(), "state_key": key,
+                          "shortest_path_length": episode.shortest, "layout": place.world.layout.name}
 
     def step(self, env: int, action: int) -> StepResult:
         """Apply ``action`` to environment ``env``'s episode."""
@@ -107,9 +109,10 @@ class InProcessBackend:
         step = episode.step(action)
         if step.event is None:
             raise RuntimeError(f"environment {env} was stepped after its episode ended; reset it first")
-        return StepResult(place.features(episode.state), step.reward, step.terminated, step.event.success,
+        features, key = place.observe(episode.state)
+        return StepResult(features, step.reward, step.terminated, step.event.success,
                           {"event": step.outcome.event, "subtask_index": step.event.subtask_index,
-                           "reason": step.event.reason, "state_key": place.world.state_key(episode.state)})
+                           "reason": step.event.reason, "state_key": key})
 
     def close(self) -> None:
         """Release every layout's PyBullet client."""
