@@ -22,7 +22,8 @@
   held-out success >= 0.95 (``icl evaluate`` of the stage's checkpoint on 150 held-out episodes),
   one full training run each way, the same pretrained encoder for both.
 
-One torch thread (``--threads``). The JSON (bench/results/train.json) records the load average
+One torch thread (``--threads``) for the update cases and the default's runs; the previous way's
+runs use one thread, as it did. The JSON (bench/results/train.json) records the load average
 before and after each case: only numbers measured on an idle machine compare.
 """
 from __future__ import annotations
@@ -57,9 +58,13 @@ from icl_policy_node.training.replay_buffer import Batch
 from icl_policy_node.training.training_run import start_run
 
 RESULT = Path(__file__).resolve().parent / "results" / "train.json"
-#: The default preset's values before the speed and stability work (the "previous way").
+#: The default preset's values before the speed and stability work of issue 9 (the "previous way"):
+#: the update, the target, one torch thread, no guide or retries, checks played to ``maxtime`` and
+#: decided on their first 100 episodes. (That the budget counts the checks' episodes holds both ways.)
 PREVIOUS_DEFAULT: dict[str, Any] = {"batch_size": 128, "updates_per_step": 0.25, "target_tau": 0.0,
-                                    "target_sync_updates": 250, "bf16_updates": False, "learning_rate_drop": 1.0}
+                                    "target_sync_updates": 250, "bf16_updates": False, "learning_rate_drop": 1.0,
+                                    "torch_threads": 1, "guide_fraction": 0.0, "stage_retries": 0,
+                                    "check_cycle_stop": False, "check_confirm_episodes": 0}
 
 
 def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step: bool) -> float:

@@ -96,3 +96,41 @@ def test_the_guard_lets_the_shipped_model_find_objects_in_a_layout_it_never_saw(
     assert guarded.loop_guard and not greedy.loop_guard
     assert guarded.success_rate >= greedy.success_rate + 0.3, (greedy.success_rate, guarded.success_rate)
     assert guarded.mean_length < greedy.mean_length
+
+
+def test_evaluation_stops_a_cycling_episode_with_the_result_playing_it_out_gives() -> None:
+    """``icl evaluate``'s episodes end at a cycle with exactly the result of playing on to the
+    step limit (same success, SPL, length, end), in fewer steps: the shipped model finding the
+    bread in the galley, where it loops, and doing the whole task in its kitchen."""
+    from icl_policy_node.training.evaluate import _evaluation_backend, play_episode
+
+    policy = Policy.from_checkpoint(SHIPPED_MODEL, "cpu")
+    for layout, stage_index in (("galley", 0), ("kitchen", 3)):
+        backend = _evaluation_backend(policy, layout, "heldout")
+        plan, results, steps = policy.plan.stage(stage_index).retarget("bread"), {}, {}
+        try:
+            for cut in (True, False):
+                steps[cut] = 0
+                counting = _Counting(backend, steps, cut)
+                results[cut] = [play_episode(policy, counting, plan, seed, policy.config.maxtime, stop_at_cycle=cut)
+                                for seed in range(12)]
+        finally:
+            backend.close()
+        assert results[True] == results[False]
+        if layout == "galley":
+            assert any(not r.success and r.length == policy.config.maxtime for r in results[True])
+            assert steps[True] < steps[False]
+
+
+class _Counting:
+    """A backend that counts its steps into ``steps[case]``."""
+
+    def __init__(self, backend: object, steps: dict, case: bool) -> None:
+        self.backend, self.steps, self.case = backend, steps, case
+
+    def reset(self, *args: object) -> object:
+        return self.backend.reset(*args)
+
+    def step(self, env: int, action: int) -> object:
+        self.steps[self.case] += 1
+        return self.backend.step(env, action)

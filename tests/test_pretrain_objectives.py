@@ -14,8 +14,9 @@ from icl_instruction_node.core.catalogue import PICKABLE
 from icl_policy_node.core.encoders import SimCNN, build_encoder, load_encoder
 from icl_policy_node.core.train_config import PRETRAIN_OBJECTIVES, ConfigError, TrainConfig
 from icl_policy_node.training import pretrain
-from icl_policy_node.training.pretrain import (MIN_PROBE_FRAMES, collect_images, pretrain_sim_encoder, probe_encoder,
-                                               probe_features, probe_frames, save_encoder, visible_flags)
+from icl_policy_node.training.pretrain import (MIN_PROBE_FRAMES, collect_frames, collect_images, pretrain_sim_encoder,
+                                               probe_encoder, probe_features, probe_frames, save_encoder,
+                                               visible_flags)
 from icl_policy_node.training.training_run import prepare_encoder
 from icl_sim_node.core.world import KitchenWorld
 
@@ -75,6 +76,24 @@ def test_the_label_objective_is_unchanged() -> None:
     assert result.objective == "labels"
     assert (result.validation_loss, result.validation_visible_accuracy, weights) == pytest.approx(LABELS_BEFORE,
                                                                                                   rel=1e-4)
+
+
+def test_each_pretraining_frame_is_drawn_once_for_its_image_and_its_labels(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The image and the segmentation mask of a frame come from one camera draw (the visibility
+    measurement draws at its own resolution); ``test_the_label_objective_is_unchanged`` pins the result."""
+    from icl_sim_node.core import scene
+
+    sizes: list[int] = []
+    capture = scene._capture
+
+    def counted(client: int, size: int, *args: object) -> object:
+        sizes.append(size)
+        return capture(client, size, *args)
+
+    monkeypatch.setattr(scene, "_capture", counted)
+    images, _ = collect_frames("tiny", 32, 30, seed=0)
+    assert len(images) == 30
+    assert 30 <= sizes.count(32) < 1.5 * 30  # one draw a frame, and a few of the held objects' sprites
 
 
 def test_a_training_run_pretrains_with_its_objective() -> None:

@@ -13,16 +13,17 @@ It is a recovery behaviour of the policy (like a navigation stack's recoveries w
 is stuck), not part of the learned MDQN: ``icl evaluate`` reports with and without it, the
 policy node turns it on with its ``loop_guard`` parameter, and training never uses it.
 
-:class:`CycleWatch` is the same fact used the other way round, by the trainer's greedy checks:
-once a frozen greedy policy's whole situation (the world's state, the task's progress and the
-model's input) comes back, the episode repeats the steps since its first visit until its step
-limit and fails, so a check can count it as failed there instead of playing the cycle out.
+:class:`CycleWatch` is the same fact used the other way round, by the trainer's greedy checks and
+``icl evaluate``'s unguarded episodes: once a frozen greedy policy's whole situation (the world's
+state, the task's progress and the model's input) comes back, the episode repeats the steps since
+its first visit until its step limit and fails, so it can be counted as failed there instead of
+playing the cycle out.
 """
 from __future__ import annotations
 
 import hashlib
 from collections import Counter
-from typing import Hashable, Sequence
+from typing import Any, Hashable, Mapping, Sequence
 
 import numpy as np
 
@@ -87,3 +88,8 @@ class CycleWatch:
         if earlier is None:
             self._first[situation] = step
         return earlier
+
+    def after_step(self, info: Mapping[str, Any], model_input: np.ndarray, step: int) -> int | None:
+        """:meth:`earlier_visit` of the situation a backend step led to, read from its ``info``
+        (``state_key``, ``subtask_index``) and the model input it returned."""
+        return self.earlier_visit(info.get("state_key"), info.get("subtask_index", 0), model_input, step)

@@ -40,7 +40,7 @@ from icl_policy_node.training.trainer import EnvBackend
 from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import heldout_pairs, resolve_objects, training_layouts
-from icl_policy_node.core.loop_guard import LoopGuard
+from icl_policy_node.core.loop_guard import CycleWatch, LoopGuard
 from icl_policy_node.core.policy import Policy
 from icl_policy_node.training.stats import spl_term, wilson_interval
 
@@ -212,19 +212,30 @@ def _evaluation_backend(policy: Policy, layout: str, poses: str) -> EnvBackend:
 
 
 def play_episode(policy: Policy, backend: EnvBackend, plan: Plan, seed: int, limit: int,
-                 loop_guard: bool = False) -> EpisodeResult:
+                 loop_guard: bool = False, stop_at_cycle: bool = True) -> EpisodeResult:
     """One greedy episode of ``plan`` (with ``loop_guard``, through a fresh :class:`LoopGuard`) in the
     backend's environment 0, from a start drawn with ``seed``, cut off after ``limit`` actions: the
-    one episode loop of :func:`evaluate` and :func:`evaluate_grid`."""
+    one episode loop of :func:`evaluate` and :func:`evaluate_grid`.
+
+    Without the guard the policy is frozen and memoryless, so once the episode's situation comes
+    back (:class:`CycleWatch`) it would repeat itself until ``limit`` without ending; with
+    ``stop_at_cycle`` it stops there and reports exactly that (length ``limit``, not ended), in
+    fewer steps."""
     features, start = backend.reset(0, plan, seed)
     optimal = start["shortest_path_length"]
     success, failed, length, guard = False, False, 0, LoopGuard() if loop_guard else None
+    watch = CycleWatch() if stop_at_cycle and guard is None else None
+    if watch is not None:
+        watch.after_step(start, features, 0)
     while length < limit:
         action, _ = policy.act_features(features, plan, guard)
         result = backend.step(0, action)
         features, length = result.features, length + 1
         if result.terminated:
             success, failed = result.success, not result.success
+            break
+        if watch is not None and watch.after_step(result.info, features, length) is not None:
+            length = limit
             break
     return EpisodeResult(success, spl_term(success, optimal, length), length, optimal, failed)
 

@@ -136,7 +136,8 @@ def _random_worlds(layout: str, image_size: int, frames: int, seed: int) -> Iter
     """The world set to each of ``frames`` distinct random states of ``layout`` in turn."""
     rng = np.random.default_rng(seed)
     seen: set[WorldState] = set()
-    with KitchenWorld(WorldConfig(layout=layout, image_size=image_size, seed=seed, render_cache_size=0)) as world:
+    # One cached frame: the image and the segmentation of a state come from one draw.
+    with KitchenWorld(WorldConfig(layout=layout, image_size=image_size, seed=seed, render_cache_size=1)) as world:
         attempts = 0
         while len(seen) < frames and attempts < 20 * frames:
             attempts += 1

@@ -254,7 +254,7 @@ class CurriculumTrainer:
         cycle = None
         if not training and policy_guard is None and self.config.check_cycle_stop:
             cycle = CycleWatch()
-            cycle.earlier_visit(info.get("state_key"), 0, features, 0)
+            cycle.after_step(info, features, 0)
         return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided,
                         guide_guard, policy_guard, cycle)
 
@@ -434,8 +434,7 @@ class CurriculumTrainer:
         if episode.cycle is None:
             return None
         episode.trail.append(step)
-        return episode.cycle.earlier_visit(result.info.get("state_key"), result.info.get("subtask_index", 0),
-                                           result.features, episode.steps)
+        return episode.cycle.after_step(result.info, result.features, episode.steps)
 
     def _play_out_cycle(self, env: int, episode: _Episode, start: int, n_step: NStepAccumulator) -> list[tuple]:
         """The transitions the rest of a cycling check episode would give until ``maxtime``: its steps
