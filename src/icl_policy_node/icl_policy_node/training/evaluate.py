@@ -63,8 +63,9 @@ class EpisodeResult(NamedTuple):
 
 @dataclass(frozen=True)
 class EvaluationReport:
-    """Results of :func:`evaluate`; ``per_object`` maps object -> {episodes, success_rate, spl,
-    failure_rate}; ``failure_rate``: the share of episodes ended by a wrong action (see
+    """Results of :func:`evaluate`; ``per_object`` maps object -> the summary row of its episodes
+    (:meth:`GridReport.summary`'s: episodes, successes, success_rate, success_ci, spl, mean_length,
+    failure_rate); ``failure_rate``: the share of episodes ended by a wrong action (see
     :class:`EpisodeResult`), the rest of the failures ran out of steps."""
 
     checkpoint: str
@@ -78,7 +79,7 @@ class EvaluationReport:
     mean_length: float
     mean_oracle_length: float  # the oracle's shortest action count from the start states
     failure_rate: float
-    per_object: dict[str, dict[str, float]]
+    per_object: dict[str, dict[str, Any]]
     loop_guard: bool = False  # the policy acted through a LoopGuard (not plain greedy)
 
     def to_dict(self) -> dict[str, Any]:
@@ -172,8 +173,9 @@ class GridReport:
         return "\n\n".join([header, *sections])
 
 
-def _row(episodes: Iterable[GridEpisode]) -> dict[str, Any]:
-    """One summary row of ``episodes`` (see :meth:`GridReport.summary`)."""
+def _row(episodes: Iterable[EpisodeResult | GridEpisode]) -> dict[str, Any]:
+    """One summary row of ``episodes`` (see :meth:`GridReport.summary`; also every row of an
+    :class:`EvaluationReport`)."""
     items = list(episodes)
     successes = sum(e.success for e in items)
     return {"episodes": len(items), "successes": successes,
@@ -303,13 +305,11 @@ def _evaluate_stage(policy: Policy, backend: EnvBackend, stage_index: int, names
         results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
                                           loop_guard))
     every = [item for rows in results.values() for item in rows]
-    per_object = {name: {"episodes": float(len(rows)), "success_rate": _mean(r.success for r in rows),
-                         "spl": _mean(r.spl for r in rows), "failure_rate": _mean(r.failed for r in rows)}
-                  for name, rows in results.items()}
+    overall = _row(every)
     return EvaluationReport(checkpoint, backend.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
-                            _mean(r.success for r in every), _mean(r.spl for r in every), _mean(r.length for r in every),
-                            _mean(r.oracle_length for r in every), _mean(r.failed for r in every), per_object,
-                            loop_guard)
+                            overall["success_rate"], overall["spl"], overall["mean_length"],
+                            _mean(r.oracle_length for r in every), overall["failure_rate"],
+                            {name: _row(rows) for name, rows in results.items()}, loop_guard)
 
 
 def training_split(config: TrainConfig) -> tuple[tuple[str, ...], tuple[Pair, ...]]:

@@ -358,6 +358,7 @@ class KitchenWorld:
         self.config = config or WorldConfig()
         self.layout: Layout = get_layout(self.config.layout)
         self._free = frozenset(self.layout.free_cells)
+        self._free_poses = tuple(Pose(x, y, heading) for x, y in self.layout.free_cells for heading in range(4))
         self._homes: dict[str, Position] = {
             item: (*cell_centre(cell), SURFACE_HEIGHTS[self.layout.furniture_at(cell)])
             for item, cell in self.layout.item_cells.items() if item not in self.layout.item_containers
@@ -384,7 +385,7 @@ class KitchenWorld:
 
     def free_poses(self) -> list[Pose]:
         """Every pose the robot can take: each free cell with each of the four headings."""
-        return [Pose(x, y, heading) for x, y in self.layout.free_cells for heading in range(4)]
+        return list(self._free_poses)
 
     @property
     def objects(self) -> tuple[str, ...]:
