@@ -224,18 +224,21 @@ def learning_rate_case(config: TrainConfig, previous: bool, episodes: int, folde
 
 
 def stages_case(config: TrainConfig, previous: bool, folder: Path, pretrain_seconds: float) -> dict[str, Any]:
-    """One full run of the paper's example; per stage its wall time (pretraining included) and the
-    greedy held-out success of its checkpoint on 150 episodes; the time each first reached 0.95."""
+    """One full run of the paper's example; per stage its attempts, env steps/s (training and
+    checks), wall time (pretraining included) and the greedy held-out success of its checkpoint
+    on 150 episodes; the time each first reached 0.95."""
     config = config.replace(runs_dir=str(folder), exp_name="previous" if previous else "default")
     with previous_update(previous):
         result = start_run(config, show_progress=False)
-    elapsed, stages = pretrain_seconds, []
+    elapsed, stages, steps_before = pretrain_seconds, [], 0
     for stage in result.stages:
         elapsed += stage["seconds"]
         report = evaluate(result.run_dir / "checkpoints" / f"stage{stage['stage']}.pt", episodes=150,
                           stage=stage["stage"])
+        steps, steps_before = stage["env_steps"] - steps_before, stage["env_steps"]  # the run's count is cumulative
         stages.append({"stage": stage["stage"], "episodes": stage["episodes"],
-                       "check_episodes": stage["check_episodes"], "wall_s": round(elapsed, 1),
+                       "check_episodes": stage["check_episodes"], "attempts": stage["attempts"],
+                       "env_steps_per_s": round(steps / stage["seconds"], 1), "wall_s": round(elapsed, 1),
                        "heldout_success": round(report.success_rate, 3),
                        "wall_s_to_0.95": round(elapsed, 1) if report.success_rate >= 0.95 else None})
     return {"run_dir": str(result.run_dir), "wall_s": round(elapsed, 1), "stages": stages}

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError, double_dqn_targets, polyak_update
+from icl_policy_node.training.dqn import (DQNLearner, NonFiniteLossError, advantage_learning_targets, double_dqn_targets,
+                                          polyak_update)
 from icl_policy_node.core.model import build_q_network
 from icl_policy_node.training.replay_buffer import Batch
 
@@ -21,6 +22,32 @@ def test_double_dqn_target_by_hand() -> None:
     # online picks actions 1, 0, 2; the target network values them: 2.0, 3.0, (terminal)
     expected = torch.tensor([1.0 + 0.9 * 2.0, -0.05 + 0.729 * 3.0, 5.0])
     torch.testing.assert_close(double_dqn_targets(rewards, discounts, next_q_online, next_q_target), expected)
+
+
+def test_advantage_learning_target_by_hand() -> None:
+    targets = torch.tensor([10.0, 10.0, 10.0])
+    q_target = torch.tensor([[4.0, 2.0, -float("inf")], [3.0, 6.0, 1.0], [9.0, 9.0, 9.0]])  # action 2 not allowed in row 0
+    actions = torch.tensor([1, 1, 0])
+    # gaps to the best allowed action: 2.0, 0.0 (the best was taken), 0.0 (a tie)
+    torch.testing.assert_close(advantage_learning_targets(targets, q_target, actions, 0.5),
+                               torch.tensor([9.0, 10.0, 10.0]))
+
+
+def test_advantage_learning_lowers_the_target_of_actions_the_target_network_ranks_below_the_best() -> None:
+    batch = make_batch()
+    plain, widened = make_learner(), make_learner(advantage_alpha=0.9)
+    with torch.no_grad():
+        features, tokens = torch.from_numpy(batch.features), torch.from_numpy(batch.tokens)
+        q = plain.online(features, tokens).gather(1, torch.from_numpy(batch.actions)[:, None]).squeeze(1)
+        gaps = plain.target(features, tokens)
+        gaps = gaps.max(dim=1).values - gaps.gather(1, torch.from_numpy(batch.actions)[:, None]).squeeze(1)
+        next_features = torch.from_numpy(batch.next_features)
+        targets = double_dqn_targets(torch.from_numpy(batch.rewards), torch.from_numpy(batch.discounts),
+                                     plain.online(next_features, tokens), plain.target(next_features, tokens))
+    assert (gaps > 0).any()
+    torch.testing.assert_close(plain.td_loss(batch), torch.nn.functional.huber_loss(q, targets, delta=1.0))
+    torch.testing.assert_close(widened.td_loss(batch), torch.nn.functional.huber_loss(q, targets - 0.9 * gaps,
+                                                                                      delta=1.0))
 
 
 def make_learner(**kwargs: object) -> DQNLearner:

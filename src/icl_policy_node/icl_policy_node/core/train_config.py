@@ -95,6 +95,10 @@ class TrainConfig:
     target_tau: float = parameter(0.02, "> 0: Polyak-average the target after every update instead",
                                   low=0.0, high=1.0)
     grad_clip: float = parameter(10.0, "gradient norm clip")
+    advantage_alpha: float = parameter(0.0, "advantage learning (Bellemare et al. 2016): the TD target minus "
+                                            "alpha x the target network's gap between the best and the taken "
+                                            "action, which widens the action gaps (0: plain Double DQN)",
+                                       low=0.0, high=1.0)
     rehearsal_fraction: float = parameter(0.0, "share of each minibatch's rows that keep an earlier stage's "
                                                "Q-values by distillation (0: none; against forgetting)",
                                           low=0.0, high=0.9)

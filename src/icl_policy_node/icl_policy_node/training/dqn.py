@@ -1,5 +1,6 @@
 """Double DQN on the MDQN: Huber loss, gradient clipping, a target network that is either synced
-every ``target_sync_updates`` updates or Polyak-averaged after every update (``target_tau`` > 0).
+every ``target_sync_updates`` updates or Polyak-averaged after every update (``target_tau`` > 0),
+optionally advantage learning's target (``advantage_alpha`` > 0).
 
 The discount is per transition (it comes with the n-step transitions of the replay buffer). The
 networks live on ``device``; minibatches come as numpy arrays and are moved there per update.
@@ -35,6 +36,16 @@ def double_dqn_targets(rewards: torch.Tensor, discounts: torch.Tensor, next_q_on
     return rewards + discounts * next_q_target.gather(1, best).squeeze(1)
 
 
+def advantage_learning_targets(targets: torch.Tensor, q_target: torch.Tensor, actions: torch.Tensor,
+                               alpha: float) -> torch.Tensor:
+    """Advantage learning's target (Bellemare et al. 2016, "Increasing the Action Gap"):
+    y - alpha * (max_b Q_target(s, b) - Q_target(s, a)), with ``q_target`` masked to the allowed
+    actions (-inf elsewhere). A taken action that is not the best gets a lower target, so the gap
+    between the best action and the others grows."""
+    taken = q_target.gather(1, actions.unsqueeze(1)).squeeze(1)
+    return targets - alpha * (q_target.max(dim=1).values - taken)
+
+
 def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
     """target <- (1 - tau) * target + tau * online, parameter by parameter (tau = 1 copies)."""
     with torch.no_grad():
@@ -56,7 +67,7 @@ class DQNLearner:
 
     def __init__(self, online: MultimodalQNetwork, optimizer: str = "rmsprop", learning_rate: float = 1e-4,
                  grad_clip: float = 10.0, target_sync_updates: int = 1000, *, target_tau: float = 0.0,
-                 device: torch.device | str = "cpu", bf16: bool = False) -> None:
+                 device: torch.device | str = "cpu", bf16: bool = False, advantage_alpha: float = 0.0) -> None:
         self.device = torch.device(device)
         self.online = online.to(self.device)
         self.optimizer_name = optimizer
@@ -64,6 +75,7 @@ class DQNLearner:
         self.grad_clip = grad_clip
         self.target_sync_updates = target_sync_updates
         self.target_tau = target_tau
+        self.advantage_alpha = advantage_alpha
         self.bf16 = bf16 and native_bfloat16(self.device)  # autocast where it is fast, never emulated
         self.updates = 0
         self.target = make_target(online)
@@ -119,7 +131,13 @@ class DQNLearner:
         next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
                                      next_q_online, next_q_target.float())
-        chosen = q.float().gather(1, self._tensor(batch.actions).unsqueeze(1)).squeeze(1)
+        actions = self._tensor(batch.actions)
+        if self.advantage_alpha > 0:
+            with torch.no_grad(), torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
+                q_target = self.target(features[first], tokens[first])[inverse]
+            targets = advantage_learning_targets(targets, q_target.float().masked_fill(~self.allowed, -math.inf),
+                                                 actions, self.advantage_alpha)
+        chosen = q.float().gather(1, actions.unsqueeze(1)).squeeze(1)
         return F.smooth_l1_loss(chosen, targets)
 
     def distillation_loss(self, rehearsal: RehearsalBatch) -> torch.Tensor:

@@ -195,7 +195,7 @@ class CurriculumTrainer:
         config = self.config
         return DQNLearner(self._q_network(n_actions), config.optimizer, config.learning_rate, config.grad_clip,
                           config.target_sync_updates, target_tau=config.target_tau, device=self.device,
-                          bf16=config.bf16_updates)
+                          bf16=config.bf16_updates, advantage_alpha=config.advantage_alpha)
 
     @property
     def update_precision(self) -> str:
