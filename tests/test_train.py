@@ -148,6 +148,8 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "check_confirm_episodes=half"], "bad value for check_confirm_episodes"),
     (["--set", "advantage_alpha=1.5"], "advantage_alpha"),
     (["--set", "advantage_alpha=wide"], "bad value for advantage_alpha"),
+    (["--set", "advantage_alpha=nan"], "advantage_alpha"),
+    (["--set", "advantage_alpha=inf"], "advantage_alpha"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),

@@ -128,13 +128,12 @@ class DQNLearner:
                 next_states, next_text = next_features[next_first], text[next_first]
                 next_q_online = self.online.q_from_text(next_states, next_text)[next_inverse]
                 next_q_target = self.target(next_states, tokens[next_first])[next_inverse]
+                q_target = self.target(features[first], tokens[first])[inverse] if self.advantage_alpha > 0 else None
         next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
                                      next_q_online, next_q_target.float())
         actions = self._tensor(batch.actions)
-        if self.advantage_alpha > 0:
-            with torch.no_grad(), torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
-                q_target = self.target(features[first], tokens[first])[inverse]
+        if q_target is not None:
             targets = advantage_learning_targets(targets, q_target.float().masked_fill(~self.allowed, -math.inf),
                                                  actions, self.advantage_alpha)
         chosen = q.float().gather(1, actions.unsqueeze(1)).squeeze(1)
