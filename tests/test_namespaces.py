@@ -20,7 +20,7 @@ from icl_common.core import topics
 from icl_common.ros.nodes import COMMAND_QOS
 from icl_instruction_node.core.parser import parse_instruction
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
-from policy_fixtures import ros_args, states_of
+from policy_fixtures import greedy_rollout, ros_args, states_of
 from ros_harness import NodeProcess, TestClient, collect, node_in_process, resolved, wait_for_subscribers
 
 pytestmark = pytest.mark.ros
@@ -28,7 +28,7 @@ SHIPPED = shipped_checkpoint_path()
 #: Names every rclpy node has outside its namespace (rcl's own).
 INFRASTRUCTURE = {"/rosout", "/parameter_events"}
 #: namespace -> (instruction, sim seed): the shipped policy solves each in a few steps in process
-#: (find the bread from seed 6: 6 steps; find the bowl from seed 2: 3 steps).
+#: (find the bread from seed 6: 5 steps; find the bowl from seed 2: 7 steps; the test checks it first).
 ROBOTS = {"/r1": ("find the bread", 6), "/r2": ("find the bowl", 2)}
 MAX_STEPS = 40
 #: Every document of a run, including the latched one sent before the subscription matched.
@@ -147,6 +147,8 @@ def test_two_robots_in_one_domain_each_follow_their_own_instruction(ros_domain: 
     from icl_policy_node.core.checkpoint import load_checkpoint
 
     trained = load_checkpoint(SHIPPED).config
+    solved = {ns: greedy_rollout(SHIPPED, seed, text, MAX_STEPS) for ns, (text, seed) in ROBOTS.items()}
+    assert all(solved.values()), f"the shipped policy no longer solves every robot's task in process: {solved}"
     root = {name: collect(ros_client, msg_type, resolved(name)) for name, msg_type in ROOT_TOPICS.items()}
     states = {ns: collect(ros_client, String, resolved(topics.SIM_STATE_TOPIC, ns), DEEP_QOS) for ns in ROBOTS}
     status = {ns: collect(ros_client, String, resolved(topics.POLICY_STATUS_TOPIC, ns), DEEP_QOS) for ns in ROBOTS}

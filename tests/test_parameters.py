@@ -82,6 +82,16 @@ def test_bounds_are_checked_once_from_the_metadata_by_each_config() -> None:
         TrainConfig(learning_rate=0.0)
 
 
+@pytest.mark.parametrize("field", ["scaling", "shaping"])
+def test_a_huge_bad_reward_choice_is_named_and_quoted_short(field: str) -> None:
+    """A plan may bring its own reward: a megabyte-sized value in a choice field is refused by
+    name, and the message quotes only its start (hypothesis found a dict there quoted whole)."""
+    huge = {"k" * 50: 10**400, "more": list(range(10_000))}
+    with pytest.raises(ValueError, match=f"unknown reward {field} ") as refused:
+        RewardConfig.from_dict({field: huge})
+    assert len(str(refused.value)) < 200
+
+
 def test_replaced_changes_nested_fields_by_their_flat_name_and_validates() -> None:
     config = replaced(SimNodeConfig(), {"seed": 5, "reward.scaling": "div10", "reward.stage_rewards": [1.0, 2.0]})
     assert (config.seed, config.reward.scaling, config.reward.stage_rewards) == (5, "div10", (1.0, 2.0))

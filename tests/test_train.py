@@ -16,7 +16,7 @@ from icl_policy_node.training import train_cli
 from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
-                                                  resolve_objects, stage_done)
+                                                  passes, resolve_objects, stage_done)
 from icl_policy_node.training.dqn import DQNLearner
 from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.training_run import start_run
@@ -102,6 +102,7 @@ def test_a_stage_ends_on_its_budget_or_on_greedy_success() -> None:
     assert stage_done(20, stage, 0.95, 0.9)
     assert not stage_done(30, stage, 0.8, 0.9) and not stage_done(30, stage, None, 0.9)
     assert stage_done(50, stage, None, 0.9)
+    assert passes(0.95, 0.95) and not passes(0.9499, 0.95) and not passes(None, 0.0)  # reaching it is enough
 
 
 def test_success_counts_episodes_in_the_order_they_started() -> None:

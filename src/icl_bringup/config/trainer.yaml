@@ -53,7 +53,7 @@
     target_sync_updates: 250
     target_tau: 0.02
     grad_clip: 10.0
-    advantage_alpha: 0.0         # > 0: advantage learning, alpha x the action gap off the TD target
+    advantage_alpha: 0.9         # advantage learning: alpha x the action gap off the TD target (0: Double DQN)
     rehearsal_fraction: 0.0      # > 0: that share of each minibatch keeps earlier stages' Q-values
     rehearsal_capacity: 20000
     bf16_updates: true

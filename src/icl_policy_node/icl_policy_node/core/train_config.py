@@ -95,7 +95,7 @@ class TrainConfig:
     target_tau: float = parameter(0.02, "> 0: Polyak-average the target after every update instead",
                                   low=0.0, high=1.0)
     grad_clip: float = parameter(10.0, "gradient norm clip")
-    advantage_alpha: float = parameter(0.0, "advantage learning (Bellemare et al. 2016): the TD target minus "
+    advantage_alpha: float = parameter(0.9, "advantage learning (Bellemare et al. 2016): the TD target minus "
                                             "alpha x the target network's gap between the best and the taken "
                                             "action, which widens the action gaps (0: plain Double DQN)",
                                        low=0.0, high=1.0)
@@ -261,7 +261,7 @@ PRESETS: dict[str, TrainConfig] = {
         n_step=1, batch_size=64, updates_per_step=1.0, target_sync_updates=1_000, target_tau=0.0,
         bf16_updates=False, learning_rate_drop=1.0, epsilon_decay_fraction=1.0,
         stage_episodes=12_000, min_stage_episodes=12_000, epsilon_restart=0.9, reward=RewardConfig(),
-        guide_fraction=0.0, stage_retries=0,
+        guide_fraction=0.0, stage_retries=0, advantage_alpha=0.0,
     ),
 }
 

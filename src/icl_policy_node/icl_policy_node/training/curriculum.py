@@ -173,11 +173,17 @@ def epsilon_at(episode: int, stage: Stage, config: TrainConfig, first: bool) -> 
     return start + (config.epsilon_end - start) * fraction
 
 
+def passes(greedy_success: float | None, threshold: float) -> bool:
+    """Whether a greedy success (None: none checked yet) reaches ``threshold``: the one test of the
+    stage's exit, its retries, its confirmation and the learning-rate drop."""
+    return greedy_success is not None and greedy_success >= threshold
+
+
 def learning_rate_at(best_check: float | None, config: TrainConfig) -> float:
     """``learning_rate``, times ``learning_rate_drop`` once a greedy check of the stage (``best_check``:
     the best so far, None before the first) has reached ``learning_rate_drop_at``. Every stage starts
     at the full rate."""
-    dropped = best_check is not None and best_check >= config.learning_rate_drop_at
+    dropped = passes(best_check, config.learning_rate_drop_at)
     return config.learning_rate * (config.learning_rate_drop if dropped else 1.0)
 
 
@@ -222,4 +228,4 @@ def stage_done(episodes: int, stage: Stage, greedy_success: float | None, thresh
     """True once the stage's budget is spent, or (after its minimum) the greedy success reaches ``threshold``."""
     if episodes >= stage.episode_budget:
         return True
-    return greedy_success is not None and episodes >= stage.min_episodes and greedy_success >= threshold
+    return episodes >= stage.min_episodes and passes(greedy_success, threshold)

@@ -88,6 +88,11 @@ class DQNLearner:
         allowed[list(action_ids)] = True
         self.allowed = allowed
 
+    @property
+    def allowed_ids(self) -> np.ndarray:
+        """The ids of the allowed actions, ascending."""
+        return np.flatnonzero(self.allowed.cpu().numpy())
+
     def sync_target(self) -> None:
         """Copy the online weights into the target network."""
         self.target.load_state_dict(self.online.state_dict())
@@ -190,7 +195,7 @@ class DQNLearner:
         if epsilon <= 0.0:  # greedy: draws nothing, so a greedy episode's length never shifts the stream
             return greedy
         explore = rng.random(len(greedy)) < epsilon
-        return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)
+        return np.where(explore, rng.choice(self.allowed_ids, size=len(greedy)), greedy)
 
     def state_dict(self) -> dict[str, Any]:
         """Online, target and optimizer state plus the update count (for checkpoints and resume)."""

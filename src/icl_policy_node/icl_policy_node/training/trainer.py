@@ -43,7 +43,7 @@ from icl_policy_node.core.checkpoint import Checkpoint, load_checkpoint, save_ch
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
-                                                  stage_done, training_layouts)
+                                                  passes, stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.feature_history import newest_frame
 from icl_policy_node.core.loop_guard import CycleWatch, LoopGuard, guard_rows
@@ -346,8 +346,8 @@ class CurriculumTrainer:
         run's random streams), after saving this attempt's kept weights as
         ``stage<k>_attempt<a>.pt``. Returns True if it did."""
         progress, config = self.progress, self.config
-        missed = greedy is None or greedy < config.success_threshold
-        if not missed or progress.stage_position == 0 or len(progress.earlier_attempts) >= config.stage_retries:
+        retries_left = progress.stage_position > 0 and len(progress.earlier_attempts) < config.stage_retries
+        if passes(greedy, config.success_threshold) or not retries_left:
             return False
         attempt = progress.attempt
         saved = self._save(f"{stage.name}_attempt{attempt}.pt", stage.index)
@@ -400,7 +400,7 @@ class CurriculumTrainer:
         guards = [episodes[env].policy_guard for env in envs]  # check episodes with check_loop_guard
         if any(guard is not None for guard in guards):
             guard_rows(actions, guards, newest_frame(features, self.encoder.feature_dim), q,
-                       np.flatnonzero(self.learner.allowed.cpu().numpy()).tolist())
+                       self.learner.allowed_ids.tolist())
         guided = [row for row, env in enumerate(envs) if episodes[env].guiding]
         if guided:
             actions[guided] = self.guide.act(self.learner, features[guided],
@@ -477,7 +477,7 @@ class CurriculumTrainer:
         start_steps, successes, finished, stopped, active = progress.env_steps, 0, 0, False, []
         while not stopped:
             if finished == size:
-                if not confirm or successes / size < config.success_threshold:
+                if not confirm or not passes(successes / size, config.success_threshold):
                     break
                 size, confirm = size + confirm, 0  # it passed: the same weights play on
             n_step, episodes = self._fresh_episodes(stage, 0, training=False)
@@ -509,7 +509,7 @@ class CurriculumTrainer:
         if not self.config.check_early_stop or best is None:
             return False
         most = most_successes / size
-        return most <= best and most < self.config.success_threshold
+        return most <= best and not passes(most, self.config.success_threshold)
 
     def _policy_network(self) -> torch.nn.Module:
         """The weights that act (training episodes, epsilon-greedy, and greedy checks) and that a stage

@@ -46,9 +46,9 @@ class RewardConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "stage_rewards", tuple(self.stage_rewards))
         if self.scaling not in SCALINGS:
-            raise ValueError(f"unknown reward scaling {self.scaling!r}; supported: {', '.join(SCALINGS)}")
+            raise ValueError(f"unknown reward scaling {self.scaling!r:.80}; supported: {', '.join(SCALINGS)}")
         if self.shaping not in SHAPINGS:
-            raise ValueError(f"unknown reward shaping {self.shaping!r}; supported: {', '.join(SHAPINGS)}")
+            raise ValueError(f"unknown reward shaping {self.shaping!r:.80}; supported: {', '.join(SHAPINGS)}")
         numbers = (self.step_penalty, *self.stage_rewards)
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and -MAX_REWARD <= v <= MAX_REWARD
                    for v in numbers):  # compared, not converted: a 400-digit int is refused, not an OverflowError
