@@ -195,7 +195,7 @@ class DQNLearner:
         if epsilon <= 0.0:  # greedy: draws nothing, so a greedy episode's length never shifts the stream
             return greedy
         explore = rng.random(len(greedy)) < epsilon
-        return np.where(explore, rng.choice(self.allowed_ids, size=len(greedy)), greedy)
+        return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)
 
     def state_dict(self) -> dict[str, Any]:
         """Online, target and optimizer state plus the update count (for checkpoints and resume)."""
