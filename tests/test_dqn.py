@@ -170,6 +170,9 @@ def test_epsilon_greedy() -> None:
     random_actions = learner.act(batch.features, batch.tokens, 1.0, rng)
     assert set(random_actions.tolist()) == {0, 1, 2}
     assert (random_actions != greedy).mean() > 0.4
+    per_row = learner.act(batch.features, batch.tokens, np.where(np.arange(200) < 100, 0.0, 1.0), rng)
+    np.testing.assert_array_equal(per_row[:100], greedy[:100])  # epsilon 0 rows stay greedy
+    assert (per_row[100:] != greedy[100:]).mean() > 0.4
 
 
 

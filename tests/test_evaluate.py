@@ -85,3 +85,32 @@ def test_cli_bad_input_is_a_clear_error(checkpoint_path: Path, tmp_path: Path,
     assert "spoon" in capsys.readouterr().err
     assert evaluate_module.main([str(checkpoint_path), "--stage", "7"]) == 2
     assert "stage 7 out of range; this checkpoint's plan has stages 1..4" in capsys.readouterr().err
+    assert evaluate_module.main([str(checkpoint_path), "--every-start", "--layouts", "tiny"]) == 2
+    assert "--every-start works on one layout" in capsys.readouterr().err
+
+
+def test_every_start_plays_each_object_once_from_each_start_pose_of_the_set(
+        checkpoint_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--every-start``: one episode per (object, start pose) of the set, each pose the start rule
+    allows once; the seeded draws of ``--episodes`` are not played."""
+    starts: list[tuple[str, object]] = []
+    honest_reset = InProcessBackend.reset
+
+    def reset(self: InProcessBackend, env: int, plan: object, seed: int, layout: object = None,
+              start: object = None) -> object:
+        features, info = honest_reset(self, env, plan, seed, layout, start)
+        starts.append((plan.subtasks[0].object, self.episodes[env].state.pose))
+        return features, info
+
+    monkeypatch.setattr(InProcessBackend, "reset", reset)
+    report = evaluate_module.evaluate(checkpoint_path, episodes=3, poses="train", every_start=True)
+    policy = Policy.from_checkpoint(checkpoint_path, "cpu")
+    with KitchenWorld(WorldConfig(layout="tiny", image_size=64)) as world:
+        sampler = StartSampler(world, CONFIG.holdout_fraction)
+        expected = [(name, pose) for name in ("bread", "vase")
+                    for pose in sampler.starts(policy.plan.stage(1).retarget(name), "train")]
+    assert starts == expected and len(set(starts)) == len(starts) > 6
+    assert report.every_start and report.episodes == len(expected)
+    assert {name: row["episodes"] for name, row in report.per_object.items()} == {
+        name: sum(1 for played, _ in expected if played == name) for name in ("bread", "vase")}
+    assert "every one of the train poses" in report.table()

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -150,6 +151,9 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "advantage_alpha=1.5"], "advantage_alpha"),
     (["--set", "advantage_alpha=wide"], "bad value for advantage_alpha"),
     (["--set", "advantage_alpha=nan"], "advantage_alpha"),
+    (["--set", "failed_start_fraction=1.5"], "failed_start_fraction must be in [0, 1], got 1.5"),
+    (["--set", "failed_start_fraction=some"], "bad value for failed_start_fraction"),
+    (["--set", "failed_start_epsilon=-0.1"], "failed_start_epsilon must be in [0, 1], got -0.1"),
     (["--set", "advantage_alpha=inf"], "advantage_alpha"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
@@ -551,3 +555,64 @@ def test_a_guide_with_a_loop_guard_tries_its_next_best_action_on_a_view_it_saw_a
     guard = LoopGuard()
     chosen = [int(stacked.act(Learner(), np.array([[0.0, 0.0, older, older]]), [0], [guard])[0]) for older in (5, 7)]
     assert chosen == [1, 0], "the same newest frame after other older ones is a view seen before"
+
+
+@pytest.mark.slow
+def test_training_episodes_start_again_where_the_latest_check_failed_and_explore_there(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``failed_start_fraction`` 1 every training episode after a check with failures starts
+    from one of that check's failed starts (plan and start seed) in the same stage, at
+    ``failed_start_epsilon`` at least; ``metrics.csv`` marks them."""
+    from icl_policy_node.training.inprocess_backend import InProcessBackend
+    from icl_policy_node.training.trainer import CurriculumTrainer
+
+    in_check = flag_greedy_checks(monkeypatch)
+    events: list[tuple[str, Any]] = []  # ("train", (subtasks, text, seed)) or ("check", (subtasks, failures))
+    epsilons: list[float] = []
+    honest_reset, honest_check = InProcessBackend.reset, CurriculumTrainer._greedy_success
+    honest_train = CurriculumTrainer.train
+    honest_greedy = DQNLearner.epsilon_greedy
+
+    def reset(self: InProcessBackend, env: int, plan: Any, seed: int, layout: str | None = None) -> Any:
+        if not in_check[0]:
+            events.append(("train", (len(plan.subtasks), plan.text, seed)))
+        return honest_reset(self, env, plan, seed, layout)
+
+    def check(self: CurriculumTrainer, stage: Stage, *args: Any) -> float:
+        rate = honest_check(self, stage, *args)
+        failures = {(stage.plans[plan].text, seed) for plan, _, seed in self.progress.failed_starts}
+        events.append(("check", (stage.index + 1, failures)))
+        return rate
+
+    def epsilon_greedy(self: DQNLearner, q: np.ndarray, epsilon: Any, rng: np.random.Generator) -> np.ndarray:
+        epsilons.extend(np.atleast_1d(epsilon).tolist())
+        return honest_greedy(self, q, epsilon, rng)
+
+    def train(self: CurriculumTrainer) -> Any:
+        try:
+            return honest_train(self)
+        finally:
+            events.append(("end", None))  # the run's final evaluations follow
+
+    monkeypatch.setattr(InProcessBackend, "reset", reset)
+    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", check)
+    monkeypatch.setattr(CurriculumTrainer, "train", train)
+    monkeypatch.setattr(DQNLearner, "epsilon_greedy", epsilon_greedy)
+    config = tiny_config(tmp_path, encoder_file, failed_start_fraction=1.0, failed_start_epsilon=0.7,
+                         guide_fraction=0.0, success_threshold=1.0, stage_episodes=100,  # never passes
+                         greedy_check_every=20)
+    result = start_run(config, show_progress=False)
+    latest: tuple[int, set[tuple[str, int]]] | None = None  # the latest check's stage and failed starts
+    again = 0
+    for kind, event in events[:events.index(("end", None))]:
+        if kind == "check":
+            latest = event
+            continue
+        subtasks, text, seed = event
+        if latest is not None and latest[0] == subtasks and latest[1]:
+            assert (text, seed) in latest[1], "a training episode after a failing check starts where it failed"
+            again += 1
+    assert again > 0, "the tiny policy fails some check episodes"
+    rows = read_metrics(result.run_dir / "metrics.csv")
+    assert 0 < sum(row["failed_start"] for row in rows) <= again  # episodes cut by the next check are not rows
+    assert 0.7 in epsilons, "failed starts explore at failed_start_epsilon"

@@ -24,9 +24,10 @@ from policy_fixtures import tiny_config
 PAIRS = (("bread", "fridge"), ("bread", "table"), ("vase", "fridge"), ("vase", "table"))
 #: The tiny run's (object initial, length, success) per episode with learning off (learning_starts
 #: beyond the run), recorded with the trainer before layouts and instruction sets were added (and
-#: without the guide, whose draw per training episode is part of the stream). Re-recorded in
-#: session 12 from the 21st episode on, the first after a greedy check: greedy steps stopped
-#: drawing from the stream (``epsilon_greedy`` at epsilon 0); the first 20 are as recorded.
+#: without the guide and the failed starts, whose draws per training episode are part of the
+#: stream). Re-recorded in session 12 from the 21st episode on, the first after a greedy check:
+#: greedy steps stopped drawing from the stream (``epsilon_greedy`` at epsilon 0); the first 20
+#: are as recorded.
 UNCHANGED_EPISODES = ("v3s b5s b3s v9s v5s v4s b3s b15s v5s b4s v25. v25. v25. b3s v4s v25. v25. v2s v12s b2s v1. "
                       "b1. b4s v2s b13s b5s v13. v25. b1. b25. v9. v7. v6. v2. b2s b1. b25. b25. b19. v4s ")
 
@@ -162,7 +163,7 @@ def test_the_cli_refuses_a_bad_layout_range_with_exit_status_2(capsys: pytest.Ca
 @pytest.mark.slow
 def test_a_single_layout_run_samples_as_it_did_before(tmp_path: Path, encoder_file: Path) -> None:
     result = start_run(tiny_config(tmp_path, encoder_file, learning_starts=10**6, final_eval_episodes=0,
-                                   guide_fraction=0.0),
+                                   guide_fraction=0.0, failed_start_fraction=0.0),
                        show_progress=False, run_dir=tmp_path / "run")
     rows = read_metrics(result.run_dir / "metrics.csv")
     episodes = "".join(f"{row['object'][0]}{row['length']:.0f}{'s' if row['success'] else '.'} " for row in rows)

@@ -62,6 +62,8 @@
     epsilon_end: 0.0
     epsilon_decay_fraction: 0.2
     guide_fraction: 0.5          # the previous stage rolls in that share of a later stage's episodes
+    failed_start_fraction: 0.25  # that share of training episodes starts where the latest check failed
+    failed_start_epsilon: 0.1    # ... and explores at this epsilon at least
     guide_loop_guard: false      # the guide acts through a loop guard (tries another action on a view it saw)
     maxtime: 200
     n_envs: 8

@@ -118,6 +118,12 @@ class TrainConfig:
                                            "stage's kept weights, reading the previous stage's text, act until "
                                            "its subtasks are done (Jump-Start RL roll-in; 0: off)",
                                       low=0.0, high=1.0)
+    failed_start_fraction: float = parameter(0.25, "share of training episodes that start where an episode of the "
+                                                  "latest greedy check failed (its plan, layout and start pose), "
+                                                  "explored at failed_start_epsilon at least (0: off)",
+                                             low=0.0, high=1.0)
+    failed_start_epsilon: float = parameter(0.1, "the least epsilon of an episode that starts where a check failed",
+                                            low=0.0, high=1.0)
     guide_loop_guard: bool = parameter(False, "the guide acts through a loop guard (a view it saw before in the "
                                               "episode gets its best action not yet tried there), so a guide that "
                                               "loops in a kitchen it does not know still hands over")
@@ -261,7 +267,7 @@ PRESETS: dict[str, TrainConfig] = {
         n_step=1, batch_size=64, updates_per_step=1.0, target_sync_updates=1_000, target_tau=0.0,
         bf16_updates=False, learning_rate_drop=1.0, epsilon_decay_fraction=1.0,
         stage_episodes=12_000, min_stage_episodes=12_000, epsilon_restart=0.9, reward=RewardConfig(),
-        guide_fraction=0.0, stage_retries=0, advantage_alpha=0.0,
+        guide_fraction=0.0, stage_retries=0, advantage_alpha=0.0, failed_start_fraction=0.0,
     ),
 }
 

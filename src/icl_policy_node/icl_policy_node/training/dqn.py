@@ -181,18 +181,19 @@ class DQNLearner:
         """Q-values (N x n_actions) of ``network`` (default: the online one), in float32."""
         return (network or self.online)(self._tensor(features), self._tensor(tokens)).cpu().numpy()
 
-    def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float, rng: np.random.Generator,
-            network: nn.Module | None = None) -> np.ndarray:
+    def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float | np.ndarray,
+            rng: np.random.Generator, network: nn.Module | None = None) -> np.ndarray:
         """Epsilon-greedy actions of ``network`` (default: the online one) for N states, over the
         allowed actions only (:meth:`allow_actions`)."""
         return self.epsilon_greedy(self.q_values(features, tokens, network), epsilon, rng)
 
-    def epsilon_greedy(self, q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
-        """Epsilon-greedy actions from N rows of :meth:`q_values`, over the allowed actions only
-        (``rng`` is drawn from only when ``epsilon`` > 0)."""
+    def epsilon_greedy(self, q_values: np.ndarray, epsilon: float | np.ndarray,
+                       rng: np.random.Generator) -> np.ndarray:
+        """Epsilon-greedy actions from N rows of :meth:`q_values` (``epsilon``: one for all rows, or
+        one per row), over the allowed actions only (``rng`` is drawn from only when an ``epsilon`` > 0)."""
         allowed = self.allowed.cpu().numpy()
         greedy = np.where(allowed, q_values, -np.inf).argmax(axis=1)
-        if epsilon <= 0.0:  # greedy: draws nothing, so a greedy episode's length never shifts the stream
+        if np.all(np.asarray(epsilon) <= 0.0):  # greedy: draws nothing, so an episode's length never shifts it
             return greedy
         explore = rng.random(len(greedy)) < epsilon
         return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)

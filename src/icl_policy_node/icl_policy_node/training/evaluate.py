@@ -5,7 +5,9 @@ grid over layouts and instructions.
 
 SPL (success weighted by path length) = mean over episodes of S * L* / max(L*, L), with L* the
 oracle's shortest action count from the episode's start state and L the agent's. By default the
-episodes start from the held-out start poses, which training never used.
+episodes start from the held-out start poses, which training never used: ``episodes`` of them drawn
+with seeds, or with ``--every-start`` each (object, start pose) of the set once, which for a greedy
+policy in this deterministic world is the set's exact success, with no sampling error.
 
 The grid (:func:`evaluate_grid`) plays ``episodes_per_layout`` episodes in each layout, round-robin
 over the instructions the layout has every object of (one count over all layouts: 20 layouts x 10
@@ -33,6 +35,7 @@ from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_instruction_node.core.templates import Pair, load_instructions, pair_name, pair_of
 from icl_sim_node.core.episode import START_SETS
 from icl_sim_node.core.layouts import get_layout, parse_layouts
+from icl_sim_node.core.world import Pose
 
 from icl_policy_node.training.history_backend import with_feature_history
 from icl_policy_node.training.inprocess_backend import InProcessBackend
@@ -81,6 +84,7 @@ class EvaluationReport:
     failure_rate: float
     per_object: dict[str, dict[str, Any]]
     loop_guard: bool = False  # the policy acted through a LoopGuard (not plain greedy)
+    every_start: bool = False  # each (object, start pose) of the set once, not seeded draws
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -88,8 +92,8 @@ class EvaluationReport:
 
     def table(self) -> str:
         """A plain-text table of the overall and per-object numbers."""
-        lines = [f"{self.checkpoint} | layout {self.layout} | {self.poses} poses"
-                 + (" | loop guard" if self.loop_guard else ""),
+        lines = [f"{self.checkpoint} | layout {self.layout} | {'every one of the ' if self.every_start else ''}"
+                 f"{self.poses} poses" + (" | loop guard" if self.loop_guard else ""),
                  f"stage {self.stage}: {self.stage_text}",
                  f"{'object':<12}{'episodes':>9}{'success':>9}{'SPL':>7}{'wrong':>7}"]
         for name, row in self.per_object.items():
@@ -214,21 +218,22 @@ def _evaluation_backend(policy: Policy, layout: str, poses: str) -> EnvBackend:
 
 
 def play_episode(policy: Policy, backend: EnvBackend, plan: Plan, seed: int, limit: int,
-                 loop_guard: bool = False, stop_at_cycle: bool = True) -> EpisodeResult:
+                 loop_guard: bool = False, stop_at_cycle: bool = True, start: Pose | None = None) -> EpisodeResult:
     """One greedy episode of ``plan`` (with ``loop_guard``, through a fresh :class:`LoopGuard`) in the
-    backend's environment 0, from a start drawn with ``seed``, cut off after ``limit`` actions: the
-    one episode loop of :func:`evaluate` and :func:`evaluate_grid`.
+    backend's environment 0, from ``start`` (an in-process backend's) or else a start drawn with
+    ``seed``, cut off after ``limit`` actions: the one episode loop of :func:`evaluate` and
+    :func:`evaluate_grid`.
 
     Without the guard the policy is frozen and memoryless, so once the episode's situation comes
     back (:class:`CycleWatch`) it would repeat itself until ``limit`` without ending; with
     ``stop_at_cycle`` it stops there and reports exactly that (length ``limit``, not ended), in
     fewer steps."""
-    features, start = backend.reset(0, plan, seed)
-    optimal = start["shortest_path_length"]
+    features, info = backend.reset(0, plan, seed, **({} if start is None else {"start": start}))
+    optimal = info["shortest_path_length"]
     success, failed, length, guard = False, False, 0, LoopGuard() if loop_guard else None
     watch = CycleWatch() if stop_at_cycle and guard is None else None
     if watch is not None:
-        watch.after_step(start, features, 0)
+        watch.after_step(info, features, 0)
     while length < limit:
         action, _ = policy.act_features(features, plan, guard)
         result = backend.step(0, action)
@@ -265,22 +270,24 @@ def _training_objects(policy: Policy, config: TrainConfig) -> tuple[str, ...]:
 
 def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, layout: str | None = None,
              poses: str = "heldout", objects: Sequence[str] | None = None, stage: int | None = None,
-             maxtime: int | None = None, device: str = "auto", loop_guard: bool = False) -> EvaluationReport:
+             maxtime: int | None = None, device: str = "auto", loop_guard: bool = False,
+             every_start: bool = False) -> EvaluationReport:
     """Run ``episodes`` greedy episodes of the checkpoint (round-robin over ``objects``) on ``device``
-    (with ``loop_guard``, each through a :class:`LoopGuard`).
+    (with ``loop_guard``, each through a :class:`LoopGuard`); with ``every_start``, instead, one
+    episode of each object from each start pose of ``poses`` (``episodes`` and ``seed`` unused).
 
     ``stage`` is 1-based (default: the stage the checkpoint was trained to); ``objects`` default to
     the training objects; ``layout`` and ``maxtime`` to the training config's.
     """
     (report,) = evaluate_stages(checkpoint_path, (stage,), episodes, seed, layout, poses, objects, maxtime, device,
-                                loop_guard)
+                                loop_guard, every_start)
     return report
 
 
 def evaluate_stages(checkpoint_path: str | Path, stages: Sequence[int | None], episodes: int = 100, seed: int = 0,
                     layout: str | None = None, poses: str = "heldout", objects: Sequence[str] | None = None,
-                    maxtime: int | None = None, device: str = "auto",
-                    loop_guard: bool = False) -> list[EvaluationReport]:
+                    maxtime: int | None = None, device: str = "auto", loop_guard: bool = False,
+                    every_start: bool = False) -> list[EvaluationReport]:
     """:func:`evaluate` of each of ``stages`` (1-based, None: the checkpoint's), with the checkpoint
     loaded once and one backend, so the stages share its feature cache and start sampler."""
     policy, _ = _load(checkpoint_path, episodes, None, device)
@@ -290,17 +297,24 @@ def evaluate_stages(checkpoint_path: str | Path, stages: Sequence[int | None], e
     backend = _evaluation_backend(policy, config.layout, poses)
     try:
         return [_evaluate_stage(policy, backend, index, names, episodes, seed, maxtime or config.maxtime, poses,
-                                loop_guard, str(checkpoint_path)) for index in indices]
+                                loop_guard, str(checkpoint_path), every_start) for index in indices]
     finally:
         backend.close()
 
 
 def _evaluate_stage(policy: Policy, backend: EnvBackend, stage_index: int, names: Sequence[str], episodes: int,
-                    seed: int, limit: int, poses: str, loop_guard: bool, checkpoint: str) -> EvaluationReport:
-    """The report of ``episodes`` episodes of stage ``stage_index`` (round-robin over ``names``)."""
+                    seed: int, limit: int, poses: str, loop_guard: bool, checkpoint: str,
+                    every_start: bool = False) -> EvaluationReport:
+    """The report of ``episodes`` episodes of stage ``stage_index`` (round-robin over ``names``), or
+    with ``every_start`` of one episode per object and start pose."""
     stage_plan = policy.plan.stage(stage_index)
     results: dict[str, list[EpisodeResult]] = {name: [] for name in names}
-    for episode in range(episodes):
+    if every_start:
+        for name in names:
+            plan = stage_plan.retarget(name)
+            results[name] = [play_episode(policy, backend, plan, 0, limit, loop_guard, start=start)
+                             for start in backend.start_poses(plan)]
+    for episode in range(0 if every_start else episodes):
         name = names[episode % len(names)]
         results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
                                           loop_guard))
@@ -309,7 +323,7 @@ def _evaluate_stage(policy: Policy, backend: EnvBackend, stage_index: int, names
     return EvaluationReport(checkpoint, backend.layout, poses, stage_index + 1, stage_plan.model_text, len(every),
                             overall["success_rate"], overall["spl"], overall["mean_length"],
                             _mean(r.oracle_length for r in every), overall["failure_rate"],
-                            {name: _row(rows) for name, rows in results.items()}, loop_guard)
+                            {name: _row(rows) for name, rows in results.items()}, loop_guard, every_start)
 
 
 def training_split(config: TrainConfig) -> tuple[tuple[str, ...], tuple[Pair, ...]]:
@@ -437,6 +451,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--loop-guard", action="store_true",
                         help="act through the loop guard (no repeated action on a view seen before while an "
                              "untried one is left; docs/learning.md) instead of plain greedy")
+    parser.add_argument("--every-start", action="store_true",
+                        help="one episode of each object from each start pose of --poses instead of --episodes "
+                             "seeded draws: the exact success on those poses (not with a grid)")
     parser.add_argument("--json", metavar="PATH", help="also write the JSON report to PATH")
     return parser
 
@@ -448,7 +465,10 @@ def _report(args: argparse.Namespace) -> EvaluationReport | GridReport:
     objects = resolve_objects(args.objects) if args.objects else None
     if args.layouts is None and args.instructions is None:
         return evaluate(args.checkpoint, args.episodes, args.seed, args.layout, args.poses, objects,
-                        args.stage, args.maxtime, args.device, args.loop_guard)
+                        args.stage, args.maxtime, args.device, args.loop_guard, args.every_start)
+    if args.every_start:
+        raise ValueError("--every-start works on one layout and the checkpoint's instruction; "
+                         "drop --layouts / --instructions, or --every-start")
     plans = None if args.instructions is None else load_instructions(args.instructions)
     layouts = args.layout if args.layouts is None else args.layouts
     return evaluate_grid(args.checkpoint, layouts, plans, args.episodes, args.seed, args.stage, args.maxtime,

@@ -34,9 +34,11 @@ class HistoryBackend:
         """Everything else (``layout``, ``cache_states``, ...) is the wrapped backend's."""
         return getattr(self.inner, name)
 
-    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """The wrapped reset; the environment's history starts again at its first frame."""
-        features, info = self.inner.reset(env, plan, seed, layout)
+    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None,
+              **options: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        """The wrapped reset (``options``: the wrapped backend's own, e.g. the in-process ``start``);
+        the environment's history starts again at its first frame."""
+        features, info = self.inner.reset(env, plan, seed, layout, **options)
         self.histories[env].reset()
         return self.histories[env].push(features), info
 

@@ -19,7 +19,7 @@ import numpy as np
 from icl_instruction_node.core.plan import Plan
 from icl_sim_node.core.episode import StartSampler, TaskEpisode, check_start_set
 from icl_sim_node.core.rewards import RewardConfig
-from icl_sim_node.core.world import KitchenWorld, WorldConfig, WorldState
+from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, WorldState
 
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.core.features import FeatureCache
@@ -89,13 +89,19 @@ class InProcessBackend:
         """Cached feature rows per layout (each ``feature_dim`` float32s)."""
         return {name: len(place.cache) for name, place in self.layouts.items()}
 
-    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start ``plan`` in environment ``env`` from a start pose drawn with ``seed``, in ``layout``
-        (default: the backend's first layout)."""
+    def start_poses(self, plan: Plan, layout: str | None = None) -> list[Pose]:
+        """Every pose of the backend's start set that an episode of ``plan`` may start from in
+        ``layout`` (default: the backend's first layout), in a fixed order."""
+        return self._layout_named(layout or self.layout).episodes[0].sampler.starts(plan, self.start_set)
+
+    def reset(self, env: int, plan: Plan, seed: int, layout: str | None = None,
+              start: Pose | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start ``plan`` in environment ``env`` from ``start`` or else a start pose drawn with
+        ``seed``, in ``layout`` (default: the backend's first layout)."""
         place = self._layout_named(layout or self.layout)
         self._current[env] = place
         episode = place.episodes[env]
-        state = episode.reset(plan, np.random.default_rng(seed), self.start_set)
+        state = episode.reset(plan, np.random.default_rng(seed), self.start_set, start)
         features, key = place.observe(state)
         return features, {"start_pose": state.pose.to_dict(), "state_key": key,
                           "shortest_path_length": episode.shortest, "layout": place.world.layout.name}

@@ -16,10 +16,11 @@ from torch.utils.tensorboard import SummaryWriter  # noqa: E402
 #: the episode was about and where; ``check_episodes``: greedy-check episodes played so far in the run,
 #: which count toward the stage budgets too; ``attempt``: the stage's attempt, 1 unless it was retried,
 #: ``stage_retries``, and ``stage_episode`` counts from 1 again in each attempt; ``guided`` 1: the previous
-#: stage rolled the episode in, ``guide_fraction``).
+#: stage rolled the episode in, ``guide_fraction``; ``failed_start`` 1: it started where an episode of the
+#: latest greedy check failed, ``failed_start_fraction``).
 EPISODE_FIELDS: tuple[str, ...] = ("episode", "stage", "stage_episode", "object", "layout", "return", "length",
                                    "success", "epsilon", "td_loss", "env_steps", "sps", "wall_time", "check_episodes",
-                                   "attempt", "guided")
+                                   "attempt", "guided", "failed_start")
 #: The text columns of ``metrics.csv`` (the rest are numbers).
 TEXT_FIELDS: tuple[str, ...] = ("object", "layout")
 #: Columns of ``checks.csv`` (one row per greedy check: after ``stage_episode`` training episodes of

@@ -11,7 +11,11 @@ each finished stage keeps the states of its last ``rehearsal_capacity`` transiti
 Q-values its checked weights gave them; that share of every later minibatch's rows keeps those
 Q-values by distillation (saved as ``rehearsal.npz`` in the run folder, for resume). With
 ``guide_fraction`` > 0 the previous stage's kept weights roll in that share of a later stage's
-training episodes (:mod:`icl_policy_node.training.guide`).
+training episodes (:mod:`icl_policy_node.training.guide`). With ``failed_start_fraction`` > 0 that
+share of the training episodes starts again where an episode of the stage's latest greedy check
+failed (its plan, layout and start seed; prioritised level replay on start states), exploring at
+``failed_start_epsilon`` at least, so the loops a frozen greedy policy falls into get explored
+where they happen.
 A stage ends on its budget or when a greedy check (frozen weights, ``success_window`` episodes,
 then ``check_confirm_episodes`` more once those pass) reaches ``success_threshold`` over all its
 episodes; one that runs out of budget keeps the weights of its best greedy check. The budget counts every
@@ -112,6 +116,9 @@ class Progress:
     #: the current stage's attempts that missed the threshold and were retried (``stage_retries``):
     #: {greedy_success, checkpoint (its kept weights), episodes, train_episodes, check_episodes, seconds}
     earlier_attempts: list[dict[str, Any]] = field(default_factory=list)
+    #: the starts (plan index, layout or None, start seed) of the latest check's failed episodes,
+    #: which ``failed_start_fraction`` of the training episodes start from again
+    failed_starts: list[list[Any]] = field(default_factory=list)
 
     @property
     def stage_played(self) -> int:
@@ -127,6 +134,7 @@ class Progress:
         """Zero the current stage's counters: a new stage, or a new attempt of one."""
         self.stage_episodes = self.stage_check_episodes = 0
         self.success_history = []
+        self.failed_starts = []
 
 
 @dataclass
@@ -134,6 +142,7 @@ class _Episode:
     start_index: int  # episodes started before it in this stage (and session)
     plan_index: int  # which of the stage's plans
     layout: str
+    start: list[Any]  # what reset it: (plan index, layout or None, start seed)
     tokens: np.ndarray
     features: np.ndarray
     guided: bool = False  # the previous stage rolled it in (``guide_fraction``)
@@ -141,6 +150,7 @@ class _Episode:
     guide_guard: LoopGuard | None = None  # the guide's loop guard (``guide_loop_guard``)
     policy_guard: LoopGuard | None = None  # the stage policy's in a greedy check (``check_loop_guard``)
     cycle: CycleWatch | None = None  # a greedy check's, with ``check_cycle_stop``
+    failed_start: bool = False  # it starts where a check episode failed (``failed_start_fraction``)
     trail: list[tuple] = field(default_factory=list)  # its steps: (features, tokens, action, reward, next features)
     steps: int = 0
     total_reward: float = 0.0
@@ -242,21 +252,31 @@ class CurriculumTrainer:
 
     def _start_episode(self, stage: Stage, env: int, start_index: int, training: bool = True) -> _Episode:
         """An episode of one of the stage's plans in one of the training layouts, both drawn uniformly
-        (a run with one layout draws none: the backend's own); a ``training`` one is guided with
-        probability ``guide_fraction`` once the stage has a guide."""
-        layout = self.layouts[int(self.rng.integers(len(self.layouts)))] if len(self.layouts) > 1 else None
-        plan_index = int(self.rng.integers(len(stage.plans)))
-        features, info = self.backend.reset(env, stage.plans[plan_index], int(self.rng.integers(2**31)), layout)
+        (a run with one layout draws none: the backend's own); a ``training`` one starts with
+        probability ``failed_start_fraction`` where one of the latest check's episodes failed (the same
+        plan, layout and start seed, so the same start), exploring at ``failed_start_epsilon`` at
+        least, and is otherwise guided with probability ``guide_fraction`` once the stage has a guide."""
+        config, failed_starts = self.config, self.progress.failed_starts
+        again = (training and config.failed_start_fraction > 0 and bool(failed_starts)
+                 and bool(self.rng.random() < config.failed_start_fraction))
+        if again:
+            start = failed_starts[int(self.rng.integers(len(failed_starts)))]
+        else:
+            layout = self.layouts[int(self.rng.integers(len(self.layouts)))] if len(self.layouts) > 1 else None
+            start = [int(self.rng.integers(len(stage.plans))), layout, int(self.rng.integers(2**31))]
+        plan_index, layout, seed = start
+        features, info = self.backend.reset(env, stage.plans[plan_index], seed, layout)
         tokens = self.stage_tokens[self.progress.stage_position][plan_index]
-        guided = training and self.guide is not None and bool(self.rng.random() < self.config.guide_fraction)
-        guide_guard = LoopGuard() if guided and self.config.guide_loop_guard else None
-        policy_guard = LoopGuard() if not training and self.config.check_loop_guard else None
+        guided = (training and not again and self.guide is not None
+                  and bool(self.rng.random() < config.guide_fraction))
+        guide_guard = LoopGuard() if guided and config.guide_loop_guard else None
+        policy_guard = LoopGuard() if not training and config.check_loop_guard else None
         cycle = None
-        if not training and policy_guard is None and self.config.check_cycle_stop:
+        if not training and policy_guard is None and config.check_cycle_stop:
             cycle = CycleWatch()
             cycle.after_step(info, features, 0)
-        return _Episode(start_index, plan_index, layout or self.layouts[0], tokens, features, guided, guided,
-                        guide_guard, policy_guard, cycle)
+        return _Episode(start_index, plan_index, layout or self.layouts[0], start, tokens, features, guided, guided,
+                        guide_guard, policy_guard, cycle, again)
 
     def _stage_guide(self, stage: Stage) -> StageGuide | None:
         """The guide of a later stage (``guide_fraction`` > 0): the previous stage's checkpoint, frozen."""
@@ -396,7 +416,8 @@ class CurriculumTrainer:
         features = np.stack([episodes[env].features for env in envs])
         tokens = np.stack([episodes[env].tokens for env in envs])
         q = self.learner.q_values(features, tokens, self._policy_network())
-        actions = self.learner.epsilon_greedy(q, epsilon, self.rng)
+        least = [self.config.failed_start_epsilon if episodes[env].failed_start else 0.0 for env in envs]
+        actions = self.learner.epsilon_greedy(q, np.maximum(epsilon, least), self.rng)
         guards = [episodes[env].policy_guard for env in envs]  # check episodes with check_loop_guard
         if any(guard is not None for guard in guards):
             guard_rows(actions, guards, newest_frame(features, self.encoder.feature_dim), q,
@@ -475,6 +496,7 @@ class CurriculumTrainer:
         size = min(config.success_window, budget_left)
         confirm = min(config.check_confirm_episodes, budget_left - size)
         start_steps, successes, finished, stopped, active = progress.env_steps, 0, 0, False, []
+        failed_starts: list[list[Any]] = []
         while not stopped:
             if finished == size:
                 if not confirm or not passes(successes / size, config.success_threshold):
@@ -485,6 +507,8 @@ class CurriculumTrainer:
             while active:
                 ended = self._step_all(episodes, active, 0.0, n_step, replay_or_none)
                 outcomes = [result.success for result in ended.values() if result is not None]
+                failed_starts += [episodes[env].start for env, result in ended.items()
+                                  if result is not None and not result.success]
                 finished, successes = finished + len(outcomes), successes + sum(outcomes)
                 active = [env for env in active if ended[env] is None]
                 stopped = finished < size and self._check_is_moot(successes + size - finished, size, best)
@@ -494,6 +518,7 @@ class CurriculumTrainer:
         played = finished + (len(active) if stopped else 0)
         progress.stage_check_episodes += played
         progress.check_episodes += played
+        progress.failed_starts = failed_starts
         logger.log_check({"stage": stage.index + 1, "attempt": progress.attempt,
                           "stage_episode": progress.stage_episodes,
                           "episodes": played, "greedy_success": rate, "env_steps": progress.env_steps - start_steps,
@@ -540,7 +565,9 @@ class CurriculumTrainer:
         progress.episodes += 1
         row = {"episode": progress.episodes, "stage": stage.index + 1, "stage_episode": progress.stage_episodes,
                "object": stage.objects[episode.plan_index], "layout": episode.layout,
-               "attempt": progress.attempt, "guided": int(episode.guided), "return": episode.total_reward,
+               "attempt": progress.attempt, "guided": int(episode.guided),
+               "failed_start": int(episode.failed_start),
+               "return": episode.total_reward,
                "length": episode.steps, "success": int(success), "epsilon": epsilon,
                "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
                "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}
