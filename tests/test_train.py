@@ -616,3 +616,5 @@ def test_training_episodes_start_again_where_the_latest_check_failed_and_explore
     rows = read_metrics(result.run_dir / "metrics.csv")
     assert 0 < sum(row["failed_start"] for row in rows) <= again  # episodes cut by the next check are not rows
     assert 0.7 in epsilons, "failed starts explore at failed_start_epsilon"
+    assert all(row["epsilon"] >= 0.7 for row in rows if row["failed_start"]), "metrics.csv says so"
+    assert any(row["epsilon"] < 0.7 for row in rows if not row["failed_start"])

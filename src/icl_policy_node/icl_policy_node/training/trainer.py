@@ -416,8 +416,8 @@ class CurriculumTrainer:
         features = np.stack([episodes[env].features for env in envs])
         tokens = np.stack([episodes[env].tokens for env in envs])
         q = self.learner.q_values(features, tokens, self._policy_network())
-        least = [self.config.failed_start_epsilon if episodes[env].failed_start else 0.0 for env in envs]
-        actions = self.learner.epsilon_greedy(q, np.maximum(epsilon, least), self.rng)
+        actions = self.learner.epsilon_greedy(q, np.array([self._episode_epsilon(episodes[env], epsilon)
+                                                            for env in envs]), self.rng)
         guards = [episodes[env].policy_guard for env in envs]  # check episodes with check_loop_guard
         if any(guard is not None for guard in guards):
             guard_rows(actions, guards, newest_frame(features, self.encoder.feature_dim), q,
@@ -447,6 +447,11 @@ class CurriculumTrainer:
             replay.add(*(np.array(column) for column in zip(*transitions)))
         self.progress.env_steps += len(envs)
         return ended
+
+    def _episode_epsilon(self, episode: _Episode, epsilon: float) -> float:
+        """The epsilon ``episode`` acts at: the stage's, or at least ``failed_start_epsilon`` where it
+        starts where a check failed."""
+        return max(epsilon, self.config.failed_start_epsilon) if episode.failed_start else epsilon
 
     @staticmethod
     def _cycle_from(episode: _Episode, step: tuple, result: StepResult) -> int | None:
@@ -568,7 +573,7 @@ class CurriculumTrainer:
                "attempt": progress.attempt, "guided": int(episode.guided),
                "failed_start": int(episode.failed_start),
                "return": episode.total_reward,
-               "length": episode.steps, "success": int(success), "epsilon": epsilon,
+               "length": episode.steps, "success": int(success), "epsilon": self._episode_epsilon(episode, epsilon),
                "td_loss": float(np.mean(losses)) if losses else "", "env_steps": progress.env_steps,
                "sps": sps, "wall_time": self._wall_time(), "check_episodes": progress.check_episodes}
         if self.progress_callback is not None:
