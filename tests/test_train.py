@@ -154,6 +154,8 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "failed_start_fraction=1.5"], "failed_start_fraction must be in [0, 1], got 1.5"),
     (["--set", "failed_start_fraction=some"], "bad value for failed_start_fraction"),
     (["--set", "failed_start_epsilon=-0.1"], "failed_start_epsilon must be in [0, 1], got -0.1"),
+    (["--set", "failed_start_fraction=nan"], "failed_start_fraction must be in [0, 1], got nan"),
+    (["--set", "failed_start_epsilon=inf"], "failed_start_epsilon must be in [0, 1], got inf"),
     (["--set", "advantage_alpha=inf"], "advantage_alpha"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),

@@ -314,10 +314,11 @@ def _evaluate_stage(policy: Policy, backend: EnvBackend, stage_index: int, names
             plan = stage_plan.retarget(name)
             results[name] = [play_episode(policy, backend, plan, 0, limit, loop_guard, start=start)
                              for start in backend.start_poses(plan)]
-    for episode in range(0 if every_start else episodes):
-        name = names[episode % len(names)]
-        results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
-                                          loop_guard))
+    else:
+        for episode in range(episodes):
+            name = names[episode % len(names)]
+            results[name].append(play_episode(policy, backend, stage_plan.retarget(name), seed + episode, limit,
+                                              loop_guard))
     every = [item for rows in results.values() for item in rows]
     overall = _row(every)
     return EvaluationReport(checkpoint, backend.layout, poses, stage_index + 1, stage_plan.model_text, len(every),

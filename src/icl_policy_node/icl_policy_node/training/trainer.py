@@ -140,9 +140,8 @@ class Progress:
 @dataclass
 class _Episode:
     start_index: int  # episodes started before it in this stage (and session)
-    plan_index: int  # which of the stage's plans
     layout: str
-    start: list[Any]  # what reset it: (plan index, layout or None, start seed)
+    start: list[Any]  # what reset it: (index of the stage's plan, layout or None, start seed)
     tokens: np.ndarray
     features: np.ndarray
     guided: bool = False  # the previous stage rolled it in (``guide_fraction``)
@@ -154,6 +153,11 @@ class _Episode:
     trail: list[tuple] = field(default_factory=list)  # its steps: (features, tokens, action, reward, next features)
     steps: int = 0
     total_reward: float = 0.0
+
+    @property
+    def plan_index(self) -> int:
+        """Which of the stage's plans it plays."""
+        return self.start[0]
 
 
 def seed_everything(seed: int) -> None:
@@ -275,8 +279,8 @@ class CurriculumTrainer:
         if not training and policy_guard is None and config.check_cycle_stop:
             cycle = CycleWatch()
             cycle.after_step(info, features, 0)
-        return _Episode(start_index, plan_index, layout or self.layouts[0], start, tokens, features, guided, guided,
-                        guide_guard, policy_guard, cycle, again)
+        return _Episode(start_index, layout or self.layouts[0], start, tokens, features, guided, guided, guide_guard,
+                        policy_guard, cycle, again)
 
     def _stage_guide(self, stage: Stage) -> StageGuide | None:
         """The guide of a later stage (``guide_fraction`` > 0): the previous stage's checkpoint, frozen."""
