@@ -59,13 +59,14 @@ from icl_policy_node.training.training_run import start_run
 
 RESULT = Path(__file__).resolve().parent / "results" / "train.json"
 #: The default preset's values before the speed and stability work of issue 9 (the "previous way"):
-#: the update, the target, one torch thread, no guide or retries, checks played to ``maxtime`` and
-#: decided on their first 100 episodes. (That the budget counts the checks' episodes holds both ways.)
+#: the update, the target, one torch thread, no guide, retries or failed starts, checks played to
+#: ``maxtime`` and decided on their first 100 episodes, epsilon decaying over 20 % of a stage. (That
+#: the budget counts the checks' episodes holds both ways.)
 PREVIOUS_DEFAULT: dict[str, Any] = {"batch_size": 128, "updates_per_step": 0.25, "target_tau": 0.0,
                                     "target_sync_updates": 250, "bf16_updates": False, "learning_rate_drop": 1.0,
                                     "torch_threads": 1, "guide_fraction": 0.0, "stage_retries": 0,
                                     "check_cycle_stop": False, "check_confirm_episodes": 0, "advantage_alpha": 0.0,
-                                    "failed_start_fraction": 0.0}
+                                    "failed_start_fraction": 0.0, "epsilon_decay_fraction": 0.2}
 
 
 def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step: bool) -> float:
@@ -109,12 +110,13 @@ class RowByRowLearner(DQNLearner):
     """The default update forwarding every minibatch row, repeated states included."""
 
     def td_loss(self, batch: Batch) -> torch.Tensor:
-        gathered = dqn_module.distinct_states
-        dqn_module.distinct_states = lambda features, tokens: (torch.arange(len(tokens)),) * 2
+        gathered = dqn_module.split_distinct_states
+        dqn_module.split_distinct_states = lambda states, tokens: (torch.arange(len(states)), len(tokens),
+                                                                   torch.arange(len(states)))
         try:
             return super().td_loss(batch)
         finally:
-            dqn_module.distinct_states = gathered
+            dqn_module.split_distinct_states = gathered
 
 
 def replayed_batches(backend: InProcessBackend, actions: np.ndarray, size: int, count: int) -> list[Batch]:

@@ -78,27 +78,32 @@ def test_loss_is_huber_of_the_double_dqn_error() -> None:
 
 
 
-def test_repeated_states_give_the_row_by_row_loss_and_gradient() -> None:
-    """A replayed minibatch repeats (state, instruction) pairs; the update forwards each once and
-    gathers, which must give the loss and every gradient of forwarding row by row."""
-    learner = make_learner()
+@pytest.mark.parametrize("alpha", [0.0, 0.9])
+def test_repeated_states_give_the_row_by_row_loss_and_gradient(alpha: float) -> None:
+    """A replayed minibatch repeats (state, instruction) pairs, and the s' of one row is the s of
+    others; the update forwards each pair once and gathers, which must give the loss and every
+    gradient of forwarding row by row (with advantage learning's target pass over s too)."""
+    learner = make_learner(advantage_alpha=alpha)
     small = make_batch(size=6)
+    pool = np.concatenate([small.features, small.next_features[:3]])  # s' drawn from s's states and 3 others
     picks = np.random.default_rng(1).integers(0, 6, 40)
-    next_picks = np.random.default_rng(2).integers(0, 6, 40)
+    next_picks = np.random.default_rng(2).integers(0, 9, 40)
     tokens = small.tokens[picks]
     tokens[::5] = small.tokens[0]  # the same state under another instruction is another row
     batch = Batch(small.features[picks], tokens, np.random.default_rng(3).integers(0, 3, 40),
-                  np.random.default_rng(4).normal(size=40).astype(np.float32), small.next_features[next_picks],
+                  np.random.default_rng(4).normal(size=40).astype(np.float32), pool[next_picks],
                   small.discounts[picks])
     features, next_features, ids = (torch.from_numpy(a) for a in (batch.features, batch.next_features, batch.tokens))
+    actions = torch.from_numpy(batch.actions)[:, None]
     q = torch.cat([learner.online(features[i:i + 1], ids[i:i + 1]) for i in range(40)])
     with torch.no_grad():
         next_online = torch.cat([learner.online(next_features[i:i + 1], ids[i:i + 1]) for i in range(40)])
         next_target = torch.cat([learner.target(next_features[i:i + 1], ids[i:i + 1]) for i in range(40)])
+        q_target = torch.cat([learner.target(features[i:i + 1], ids[i:i + 1]) for i in range(40)])
     targets = double_dqn_targets(torch.from_numpy(batch.rewards), torch.from_numpy(batch.discounts), next_online,
                                  next_target)
-    expected = torch.nn.functional.huber_loss(q.gather(1, torch.from_numpy(batch.actions)[:, None]).squeeze(1),
-                                              targets)
+    targets = targets - alpha * (q_target.max(dim=1).values - q_target.gather(1, actions).squeeze(1))
+    expected = torch.nn.functional.huber_loss(q.gather(1, actions).squeeze(1), targets)
     expected.backward()
     expected_grads = [p.grad.clone() for p in learner.online.parameters()]
     learner.online.zero_grad()
@@ -107,6 +112,31 @@ def test_repeated_states_give_the_row_by_row_loss_and_gradient() -> None:
     torch.testing.assert_close(loss, expected)
     for parameter, grad in zip(learner.online.parameters(), expected_grads):
         torch.testing.assert_close(parameter.grad, grad)
+
+
+def test_acting_encodes_an_instruction_once_until_the_weights_change(monkeypatch: pytest.MonkeyPatch) -> None:
+    """q_values keeps the learner's networks' instruction encodings between weight changes (an
+    update, a target sync, loaded weights), and always equals the plain forward."""
+    learner, batch = make_learner(optimizer="adam", learning_rate=1e-2, target_tau=0.5), make_batch()
+    features, tokens = batch.features[:4], batch.tokens[[0, 1, 0, 1]]
+    encoded: list[int] = []
+    honest = type(learner.online).encode_text
+    monkeypatch.setattr(type(learner.online), "encode_text",
+                        lambda network, ids: encoded.append(len(ids)) or honest(network, ids))
+
+    def plain(network: torch.nn.Module) -> np.ndarray:
+        with torch.no_grad():
+            return network(torch.from_numpy(features), torch.from_numpy(tokens)).numpy()
+
+    for change in (lambda: None, lambda: learner.update(batch), learner.sync_target,
+                   lambda: learner.load_weights(make_learner().online.state_dict())):
+        change()
+        expected = [plain(network) for network in (learner.online, learner.target)]
+        encoded.clear()
+        for network, q in zip((learner.online, learner.target), expected):
+            for _ in range(2):
+                np.testing.assert_allclose(learner.q_values(features, tokens, network), q, rtol=1e-5, atol=1e-6)
+        assert encoded == [2, 2], "each network encodes the two distinct instructions once"
 
 @pytest.mark.slow
 def test_updates_fit_a_fixed_batch_and_sync_the_target() -> None:

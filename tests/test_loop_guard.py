@@ -88,10 +88,10 @@ def test_views_are_told_apart_by_their_bytes() -> None:
 @pytest.mark.slow
 def test_the_guard_lets_the_shipped_model_find_objects_in_a_layout_it_never_saw() -> None:
     """Greedy, the paper-kitchen model loops in the galley on "find X": over 60 episodes the
-    session-15 model finds 0.45 greedy and 0.70 with the guard (session 14's 0.30 and 0.60,
-    session 12's 0.25 and 0.67, the session-6 model 0.23 and 0.78; when the guard was written,
-    0.18 and 1.00); 20 episodes here (the session-15 model gives 0.35 and 0.65, session 14's 0.25
-    and 0.55, session 12's 0.20 and 0.65)."""
+    session-16 model finds 0.38 greedy and 1.00 with the guard (session 15's 0.45 and 0.70,
+    session 14's 0.30 and 0.60, session 12's 0.25 and 0.67, the session-6 model 0.23 and 0.78;
+    when the guard was written, 0.18 and 1.00); 20 episodes here (the session-16 model gives 0.55
+    and 1.00, session 15's 0.35 and 0.65, session 14's 0.25 and 0.55)."""
     kwargs = {"episodes": 20, "layout": "galley", "stage": 1, "device": "cpu"}
     greedy = evaluate(SHIPPED_MODEL, **kwargs)
     guarded = evaluate(SHIPPED_MODEL, loop_guard=True, **kwargs)

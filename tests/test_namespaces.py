@@ -28,7 +28,7 @@ SHIPPED = shipped_checkpoint_path()
 #: Names every rclpy node has outside its namespace (rcl's own).
 INFRASTRUCTURE = {"/rosout", "/parameter_events"}
 #: namespace -> (instruction, sim seed): the shipped policy solves each in a few steps in process
-#: (find the bread from seed 6: 4 steps; find the bowl from seed 2: 5 steps; the test checks it first).
+#: (find the bread from seed 6: 9 steps; find the bowl from seed 2: 7 steps; the test checks it first).
 ROBOTS = {"/r1": ("find the bread", 6), "/r2": ("find the bowl", 2)}
 MAX_STEPS = 40
 #: Every document of a run, including the latched one sent before the subscription matched.

@@ -525,10 +525,10 @@ def test_a_guide_acts_greedily_over_its_own_actions_and_hands_over_after_its_sub
     from icl_policy_node.training.guide import StageGuide
 
     class Learner:
-        def q_values(self, features: object, tokens: np.ndarray, network: object) -> np.ndarray:
+        def q_values_from_text(self, features: object, text: torch.Tensor, network: object) -> np.ndarray:
             return np.array([[1.0, 2.0, 0.5, 9.0], [3.0, 0.0, 0.0, 9.0]])  # action 3: not the guide's
 
-    guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, np.array([[1, 2], [3, 4]]), 4)
+    guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, torch.zeros(2, 3), 4)
     assert list(guide.act(Learner(), np.zeros((2, 4)), [1, 0], [None, None])) == [1, 0]
     assert not guide.hands_over({"subtask_index": 1}) and guide.hands_over({"subtask_index": 2})
     assert not guide.hands_over({"interrupted": True})  # a step the backend could not finish
@@ -541,10 +541,10 @@ def test_a_guide_with_a_loop_guard_tries_its_next_best_action_on_a_view_it_saw_a
     from icl_policy_node.training.guide import StageGuide
 
     class Learner:
-        def q_values(self, features: object, tokens: np.ndarray, network: object) -> np.ndarray:
+        def q_values_from_text(self, features: object, text: torch.Tensor, network: object) -> np.ndarray:
             return np.array([[1.0, 2.0, 0.5, 9.0]])  # action 3: not the guide's
 
-    guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, np.array([[1, 2]]), 4)
+    guide = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, torch.zeros(1, 3), 4)
     view, other_view, guard = np.zeros((1, 4)), np.ones((1, 4)), LoopGuard()
     chosen = [int(guide.act(Learner(), view, [0], [guard])[0]) for _ in range(4)]
     assert chosen == [1, 0, 2, 1]  # best, then the untried ones by value, then the least tried (better-valued)
@@ -553,7 +553,7 @@ def test_a_guide_with_a_loop_guard_tries_its_next_best_action_on_a_view_it_saw_a
     # without a guard the same view gets the same greedy action every time (the loop)
     assert {int(guide.act(Learner(), view, [0], [None])[0]) for _ in range(3)} == {1}
     # a history stack (two frames of two features): the guard keys on the newest frame, the view
-    stacked = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, np.array([[1, 2]]), 2)
+    stacked = StageGuide(torch.nn.Identity(), np.array([True, True, True, False]), 2, torch.zeros(1, 3), 2)
     guard = LoopGuard()
     chosen = [int(stacked.act(Learner(), np.array([[0.0, 0.0, older, older]]), [0], [guard])[0]) for older in (5, 7)]
     assert chosen == [1, 0], "the same newest frame after other older ones is a view seen before"

@@ -60,7 +60,7 @@
     epsilon_start: 0.9
     epsilon_restart: 0.5
     epsilon_end: 0.0
-    epsilon_decay_fraction: 0.2
+    epsilon_decay_fraction: 0.1
     guide_fraction: 0.5          # the previous stage rolls in that share of a later stage's episodes
     failed_start_fraction: 0.25  # that share of training episodes starts where the latest check failed
     failed_start_epsilon: 0.1    # ... and explores at this epsilon at least
@@ -77,7 +77,7 @@
     stage_retries: 2
     check_early_stop: false
     check_cycle_stop: true       # a check episode whose situation comes back fails there (it would loop)
-    check_confirm_episodes: 100  # a passing check plays this many more; all together must pass
+    check_confirm_episodes: 300  # a passing check plays this many more; all together must pass
     policy_network: online
     reward:
       step_penalty: -0.05

@@ -141,6 +141,24 @@ def distinct_states(features: torch.Tensor, tokens: torch.Tensor) -> tuple[torch
     return distinct_rows(torch.cat([bits, tokens], dim=1))
 
 
+def split_distinct_states(states: torch.Tensor, tokens: torch.Tensor) -> tuple[torch.Tensor, int, torch.Tensor]:
+    """The distinct (state, instruction) pairs of a minibatch's s and s' together, those of s first.
+
+    ``states`` is s (B x D) stacked on s' (B x D); both halves share ``tokens`` (B x T). Returns
+    ``(rows, graph_rows, position)``: ``states[rows]`` holds each distinct pair once, the first
+    ``graph_rows`` of them the pairs that appear among the s rows (those an update needs an
+    autograd graph for), and row i of ``states`` is distinct pair ``position[i]``.
+    """
+    size = len(tokens)
+    first, inverse = distinct_states(states, torch.cat([tokens, tokens]))
+    in_s = torch.zeros(len(first), dtype=torch.bool, device=states.device)
+    in_s[inverse[:size]] = True
+    order = torch.cat([torch.nonzero(in_s).squeeze(1), torch.nonzero(~in_s).squeeze(1)])
+    position = torch.empty_like(order)
+    position[order] = torch.arange(len(order), device=states.device)
+    return first[order], int(in_s.sum()), position[inverse]
+
+
 def build_q_network(feature_dim: int, embedding_matrix: np.ndarray, n_actions: int,
                     lstm_hidden: int = 64, hidden_sizes: Sequence[int] = (640, 512, 256)) -> MultimodalQNetwork:
     """The one factory for online and target networks (same architecture, fresh weights)."""

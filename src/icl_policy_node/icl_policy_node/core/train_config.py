@@ -112,7 +112,7 @@ class TrainConfig:
                                             "weights)", low=0.0, high=1.0)
     epsilon_end: float = parameter(0.0, "epsilon after the decay (0: training episodes are greedy, so a stage "
                                         "exits on greedy success)", low=0.0, high=1.0)
-    epsilon_decay_fraction: float = parameter(0.2, "share of the stage's episode budget over which epsilon decays",
+    epsilon_decay_fraction: float = parameter(0.1, "share of the stage's episode budget over which epsilon decays",
                                               low=0.0, high=1.0)
     guide_fraction: float = parameter(0.5, "share of a later stage's training episodes in which the previous "
                                            "stage's kept weights, reading the previous stage's text, act until "
@@ -153,7 +153,7 @@ class TrainConfig:
                                              "maxtime, so the check's successes, and the transitions it "
                                              "feeds the replay buffer, are the same in fewer steps (not with "
                                              "check_loop_guard, whose choices depend on the past)")
-    check_confirm_episodes: int = parameter(100, "episodes a greedy check that passes plays on with the same "
+    check_confirm_episodes: int = parameter(300, "episodes a greedy check that passes plays on with the same "
                                                  "weights; the stage exits only if all its episodes together "
                                                  "still pass (0: a check of success_window episodes decides)",
                                             low=0)

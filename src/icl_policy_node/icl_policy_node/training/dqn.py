@@ -21,7 +21,7 @@ from torch.nn import functional as F
 
 from icl_policy_node.core.devices import native_bfloat16
 from icl_policy_node.core.train_config import OPTIMIZERS
-from icl_policy_node.core.model import MultimodalQNetwork, distinct_states, make_target
+from icl_policy_node.core.model import MultimodalQNetwork, make_target, split_distinct_states
 from icl_policy_node.training.replay_buffer import Batch, RehearsalBatch
 
 
@@ -81,6 +81,9 @@ class DQNLearner:
         self.target = make_target(online)
         self.optimizer = make_optimizer(optimizer, online.parameters(), learning_rate)
         self.allowed = torch.ones(online.n_actions, dtype=torch.bool, device=self.device)
+        #: E_text of the instructions the learner's networks acted on, per (network is the target,
+        #: token row), until those weights change (:meth:`_changed`)
+        self._texts: dict[tuple[bool, bytes], torch.Tensor] = {}
 
     def allow_actions(self, action_ids: tuple[int, ...]) -> None:
         """Act, explore and bootstrap only over ``action_ids`` of the head (a stage's own actions)."""
@@ -96,6 +99,16 @@ class DQNLearner:
     def sync_target(self) -> None:
         """Copy the online weights into the target network."""
         self.target.load_state_dict(self.online.state_dict())
+        self._changed()
+
+    def load_weights(self, model_state: dict[str, torch.Tensor]) -> None:
+        """Load ``model_state`` into the online network and sync the target to it (kept weights)."""
+        self.online.load_state_dict(model_state)
+        self.sync_target()
+
+    def _changed(self) -> None:
+        """The online or target weights changed: forget the instruction encodings they gave."""
+        self._texts.clear()
 
     def set_learning_rate(self, learning_rate: float) -> None:
         """Use ``learning_rate`` from the next update on (a schedule; a grown head's optimizer keeps it)."""
@@ -111,6 +124,7 @@ class DQNLearner:
         self.target = make_target(self.online)
         self.optimizer = make_optimizer(self.optimizer_name, self.online.parameters(), self.learning_rate)
         self.allow_actions(tuple(range(n_actions)))
+        self._changed()
 
     def _tensor(self, array: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(array).to(self.device)
@@ -118,29 +132,33 @@ class DQNLearner:
     def td_loss(self, batch: Batch) -> torch.Tensor:
         """Huber loss between Q(s, a) and the Double-DQN target (no gradient through the target).
 
-        s and s' share the instruction, so the online network encodes it once; only Q(s, .) keeps
-        an autograd graph (the next-state passes of online and target run without one). Each pass
-        runs once per distinct (state, instruction) of the minibatch (:func:`distinct_states`) and
-        its rows are gathered back: the same loss and gradient at a fraction of the matrix work.
+        Each network runs once per distinct (state, instruction) of the minibatch's s and s'
+        together (:func:`split_distinct_states`; a replayed minibatch repeats states, and the s' of
+        one row is often the s of another), and its rows are gathered back: the same loss and
+        gradient at a fraction of the matrix work. Only the states that appear as an s get an
+        autograd graph; the online network's other rows run without one, and the target's run
+        once over all of them. s and s' share the instruction, so each network encodes it once.
         """
         features, next_features, tokens = map(self._tensor, (batch.features, batch.next_features, batch.tokens))
-        first, inverse = distinct_states(features, tokens)
-        next_first, next_inverse = distinct_states(next_features, tokens)
+        both, size = torch.cat([features, next_features]), len(tokens)
+        rows, graph_rows, position = split_distinct_states(both, tokens)
+        states, texts = both[rows], rows % size  # a row of s or s' reads the instruction of its transition
         with torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
             text = self.online.text_features(tokens)
-            q = self.online.q_from_text(features[first], text[first])[inverse]
+            q_graph = self.online.q_from_text(states[:graph_rows], text[texts[:graph_rows]])
             with torch.no_grad():
-                next_states, next_text = next_features[next_first], text[next_first]
-                next_q_online = self.online.q_from_text(next_states, next_text)[next_inverse]
-                next_q_target = self.target(next_states, tokens[next_first])[next_inverse]
-                q_target = self.target(features[first], tokens[first])[inverse] if self.advantage_alpha > 0 else None
+                q_online = torch.cat([q_graph.detach(), self.online.q_from_text(states[graph_rows:],
+                                                                                text[texts[graph_rows:]])])
+                q_target = self.target.q_from_text(states, self.target.text_features(tokens)[texts])
+        q, next_q_online = q_graph[position[:size]], q_online[position[size:]]
         next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
-                                     next_q_online, next_q_target.float())
+                                     next_q_online, q_target[position[size:]].float())
         actions = self._tensor(batch.actions)
-        if q_target is not None:
-            targets = advantage_learning_targets(targets, q_target.float().masked_fill(~self.allowed, -math.inf),
-                                                 actions, self.advantage_alpha)
+        if self.advantage_alpha > 0:
+            targets = advantage_learning_targets(
+                targets, q_target[position[:size]].float().masked_fill(~self.allowed, -math.inf), actions,
+                self.advantage_alpha)
         chosen = q.float().gather(1, actions.unsqueeze(1)).squeeze(1)
         return F.smooth_l1_loss(chosen, targets)
 
@@ -174,12 +192,39 @@ class DQNLearner:
             polyak_update(self.target, self.online, self.target_tau)
         elif self.updates % self.target_sync_updates == 0:
             self.sync_target()
+        self._changed()
         return value
 
     @torch.inference_mode()
     def q_values(self, features: np.ndarray, tokens: np.ndarray, network: nn.Module | None = None) -> np.ndarray:
-        """Q-values (N x n_actions) of ``network`` (default: the online one), in float32."""
-        return (network or self.online)(self._tensor(features), self._tensor(tokens)).cpu().numpy()
+        """Q-values (N x n_actions) of ``network`` (default: the online one), in float32.
+
+        Acting reads a handful of instructions over and over, so the learner's own networks encode
+        each once until their weights change; any other network encodes them at every call."""
+        network = network or self.online
+        if network is self.online or network is self.target:
+            text = self._text_features(network is self.target, tokens)
+        else:
+            text = network.text_features(self._tensor(tokens))
+        return self.q_values_from_text(features, text, network)
+
+    @torch.inference_mode()
+    def q_values_from_text(self, features: np.ndarray, text: torch.Tensor,
+                           network: nn.Module | None = None) -> np.ndarray:
+        """Q-values (N x n_actions) of ``network`` (default: the online one) from image features
+        and the instructions' encodings (``text_features``), in float32."""
+        return (network or self.online).q_from_text(self._tensor(features), text).cpu().numpy()
+
+    def _text_features(self, target: bool, tokens: np.ndarray) -> torch.Tensor:
+        """E_text of each row of ``tokens`` under the online (or ``target``) network, each distinct
+        row encoded once until the weights change."""
+        keys = [(target, row.tobytes()) for row in tokens]
+        new = list(dict.fromkeys(key for key in keys if key not in self._texts))
+        if new:
+            network = self.target if target else self.online
+            rows = np.stack([np.frombuffer(row, dtype=tokens.dtype) for _, row in new])
+            self._texts.update(zip(new, network.encode_text(self._tensor(rows))))
+        return torch.stack([self._texts[key] for key in keys])
 
     def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float | np.ndarray,
             rng: np.random.Generator, network: nn.Module | None = None) -> np.ndarray:
@@ -209,3 +254,4 @@ class DQNLearner:
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
+        self._changed()

@@ -32,14 +32,14 @@ class StageGuide:
     network: torch.nn.Module  # the previous stage's kept weights (eval mode, never trained)
     allowed: np.ndarray  # bool over the network's actions: the previous stage's own
     subtasks: int  # the previous stage's subtask count: the guide hands over once they are done
-    tokens: np.ndarray  # (plans of the stage, max_tokens): each plan's previous-stage text
+    text: torch.Tensor  # (plans of the stage, hidden): each plan's previous-stage text, encoded once
     view_dim: int  # features of one frame: a loop guard keys on the newest frame of a history stack
 
     def act(self, learner: DQNLearner, features: np.ndarray, plan_indices: list[int],
             guards: list[LoopGuard | None]) -> np.ndarray:
         """The guide's actions for N states of episodes of the stage's ``plan_indices``: greedy, or
         through the episode's loop guard where it has one."""
-        q = learner.q_values(features, self.tokens[plan_indices], self.network)
+        q = learner.q_values_from_text(features, self.text[plan_indices], self.network)
         actions = np.where(self.allowed, q, -np.inf).argmax(axis=1)
         guard_rows(actions, guards, newest_frame(features, self.view_dim), q, np.flatnonzero(self.allowed).tolist())
         return actions

@@ -293,10 +293,12 @@ class CurriculumTrainer:
         network.load_state_dict(checkpoint.model_state)
         allowed = np.zeros(checkpoint.n_actions, dtype=bool)
         allowed[list(previous.action_ids)] = True
+        network = network.to(self.device).eval()
         # plan i of every stage is the first subtasks of the same instruction, so the previous
-        # stage's tokens of plan i are its text for this stage's plan i
-        return StageGuide(network.to(self.device).eval(), allowed, previous.index + 1,
-                          self.stage_tokens[position - 1], self.encoder.feature_dim)
+        # stage's tokens of plan i are its text for this stage's plan i; frozen, so encoded once
+        with torch.inference_mode():
+            text = network.text_features(torch.as_tensor(self.stage_tokens[position - 1], device=self.device))
+        return StageGuide(network, allowed, previous.index + 1, text, self.encoder.feature_dim)
 
     def _train_stage(self, stage: Stage, logger: MetricsLogger) -> None:
         config, progress, n_envs = self.config, self.progress, self.backend.n_envs
@@ -356,8 +358,7 @@ class CurriculumTrainer:
                 LOG.info("%s: keeping the weights of its best greedy check (%.3f; last %.3f)", stage.name, best[0],
                          greedy)
             greedy = best[0]
-            self.learner.online.load_state_dict(best[1])
-            self.learner.sync_target()
+            self.learner.load_weights(best[1])
         seconds = time.perf_counter() - stage_start
         if self._retry(stage, greedy, seconds):
             return
@@ -398,8 +399,7 @@ class CurriculumTrainer:
         LOG.info("%s: keeping attempt %s's weights (%.3f against %.3f)", stage.name, best["checkpoint"],
                  best["greedy_success"], greedy or 0.0)
         kept = load_checkpoint(self.checkpoint_dir / best["checkpoint"], map_location=self.device)
-        self.learner.online.load_state_dict(kept.model_state)
-        self.learner.sync_target()
+        self.learner.load_weights(kept.model_state)
         return best["greedy_success"]
 
     def _fresh_episodes(self, stage: Stage, first_index: int,
