@@ -112,7 +112,7 @@ class RowByRowLearner(DQNLearner):
     def td_loss(self, batch: Batch) -> torch.Tensor:
         gathered = dqn_module.split_distinct_states
         dqn_module.split_distinct_states = lambda states, tokens: (torch.arange(len(states)), len(tokens),
-                                                                   torch.arange(len(states)))
+                                                                   len(tokens), torch.arange(len(states)))
         try:
             return super().td_loss(batch)
         finally:

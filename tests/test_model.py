@@ -122,15 +122,16 @@ def test_distinct_states_compare_features_bit_for_bit_and_the_instruction_too() 
     assert inverse[0] == inverse[1] == inverse[4] and len({int(inverse[0]), int(inverse[2]), int(inverse[3])}) == 3
 
 
-def test_split_distinct_states_puts_the_pairs_of_s_first_and_maps_every_row() -> None:
+def test_split_distinct_states_orders_s_only_both_next_only_and_maps_every_row() -> None:
     from icl_policy_node.core.model import split_distinct_states
 
     # s: a, b, a; s': b, b, c; rows 0 and 2 share an instruction, row 1 has another, so s' row 1
     # (b, row 1's instruction) is s row 1's pair, and s' row 0 (b, row 0's) is a pair of its own
     a, b, c = [0.0, 1.0], [2.0, 3.0], [4.0, 5.0]
     states, ids = torch.tensor([a, b, a, b, b, c]), torch.tensor([[1, 2], [3, 0], [1, 2]])
-    rows, graph_rows, position = split_distinct_states(states, ids)
+    rows, graph_rows, next_from, position = split_distinct_states(states, ids)
     assert graph_rows == 2 and len(rows) == 4
+    assert next_from == 1 and position[0] == 0 and (position[3:] >= next_from).all()  # s only, both, s' only
     assert torch.equal(states[rows][position], states)  # every row is its distinct pair
     assert torch.equal(ids[rows % 3][position], torch.cat([ids, ids]))  # and reads its row's instruction
     assert set(position[:3].tolist()) == {0, 1}  # the pairs of s come first

@@ -141,22 +141,27 @@ def distinct_states(features: torch.Tensor, tokens: torch.Tensor) -> tuple[torch
     return distinct_rows(torch.cat([bits, tokens], dim=1))
 
 
-def split_distinct_states(states: torch.Tensor, tokens: torch.Tensor) -> tuple[torch.Tensor, int, torch.Tensor]:
-    """The distinct (state, instruction) pairs of a minibatch's s and s' together, those of s first.
+def split_distinct_states(states: torch.Tensor,
+                          tokens: torch.Tensor) -> tuple[torch.Tensor, int, int, torch.Tensor]:
+    """The distinct (state, instruction) pairs of a minibatch's s and s' together, ordered: those
+    only in s, those in both, those only in s'.
 
     ``states`` is s (B x D) stacked on s' (B x D); both halves share ``tokens`` (B x T). Returns
-    ``(rows, graph_rows, position)``: ``states[rows]`` holds each distinct pair once, the first
-    ``graph_rows`` of them the pairs that appear among the s rows (those an update needs an
-    autograd graph for), and row i of ``states`` is distinct pair ``position[i]``.
+    ``(rows, graph_rows, next_from, position)``: ``states[rows]`` holds each distinct pair once;
+    the first ``graph_rows`` of them are the pairs of s (those an update needs an autograd graph
+    for), those from ``next_from`` on the pairs of s'; row i of ``states`` is pair ``position[i]``.
     """
     size = len(tokens)
     first, inverse = distinct_states(states, torch.cat([tokens, tokens]))
     in_s = torch.zeros(len(first), dtype=torch.bool, device=states.device)
+    in_next = torch.zeros_like(in_s)
     in_s[inverse[:size]] = True
-    order = torch.cat([torch.nonzero(in_s).squeeze(1), torch.nonzero(~in_s).squeeze(1)])
+    in_next[inverse[size:]] = True
+    groups = (in_s & ~in_next, in_s & in_next, ~in_s)
+    order = torch.cat([torch.nonzero(group).squeeze(1) for group in groups])
     position = torch.empty_like(order)
     position[order] = torch.arange(len(order), device=states.device)
-    return first[order], int(in_s.sum()), position[inverse]
+    return first[order], int(in_s.sum()), int(groups[0].sum()), position[inverse]
 
 
 def build_q_network(feature_dim: int, embedding_matrix: np.ndarray, n_actions: int,

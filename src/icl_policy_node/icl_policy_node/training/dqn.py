@@ -136,24 +136,27 @@ class DQNLearner:
         together (:func:`split_distinct_states`; a replayed minibatch repeats states, and the s' of
         one row is often the s of another), and its rows are gathered back: the same loss and
         gradient at a fraction of the matrix work. Only the states that appear as an s get an
-        autograd graph; the online network's other rows run without one, and the target's run
-        once over all of them. s and s' share the instruction, so each network encodes it once.
+        autograd graph; the online network's other rows run without one, and the target runs
+        once over the pairs of s' (and, with advantage learning, those of s too). s and s' share
+        the instruction, so each network encodes it once.
         """
         features, next_features, tokens = map(self._tensor, (batch.features, batch.next_features, batch.tokens))
         both, size = torch.cat([features, next_features]), len(tokens)
-        rows, graph_rows, position = split_distinct_states(both, tokens)
+        rows, graph_rows, next_from, position = split_distinct_states(both, tokens)
         states, texts = both[rows], rows % size  # a row of s or s' reads the instruction of its transition
+        target_from = 0 if self.advantage_alpha > 0 else next_from  # the pairs the target is needed on
         with torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
             text = self.online.text_features(tokens)
             q_graph = self.online.q_from_text(states[:graph_rows], text[texts[:graph_rows]])
             with torch.no_grad():
                 q_online = torch.cat([q_graph.detach(), self.online.q_from_text(states[graph_rows:],
                                                                                 text[texts[graph_rows:]])])
-                q_target = self.target.q_from_text(states, self.target.text_features(tokens)[texts])
+                q_target = self.target.q_from_text(states[target_from:],
+                                                   self.target.text_features(tokens)[texts[target_from:]])
         q, next_q_online = q_graph[position[:size]], q_online[position[size:]]
         next_q_online = next_q_online.float().masked_fill(~self.allowed, -math.inf)
         targets = double_dqn_targets(self._tensor(batch.rewards), self._tensor(batch.discounts),
-                                     next_q_online, q_target[position[size:]].float())
+                                     next_q_online, q_target[position[size:] - target_from].float())
         actions = self._tensor(batch.actions)
         if self.advantage_alpha > 0:
             targets = advantage_learning_targets(
@@ -219,11 +222,10 @@ class DQNLearner:
         """E_text of each row of ``tokens`` under the online (or ``target``) network, each distinct
         row encoded once until the weights change."""
         keys = [(target, row.tobytes()) for row in tokens]
-        new = list(dict.fromkeys(key for key in keys if key not in self._texts))
+        new = {key: row for key, row in zip(keys, tokens) if key not in self._texts}  # each distinct row once
         if new:
             network = self.target if target else self.online
-            rows = np.stack([np.frombuffer(row, dtype=tokens.dtype) for _, row in new])
-            self._texts.update(zip(new, network.encode_text(self._tensor(rows))))
+            self._texts.update(zip(new, network.encode_text(self._tensor(np.stack(list(new.values()))))))
         return torch.stack([self._texts[key] for key in keys])
 
     def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float | np.ndarray,
