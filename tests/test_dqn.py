@@ -116,7 +116,7 @@ def test_repeated_states_give_the_row_by_row_loss_and_gradient(alpha: float) -> 
 
 def test_acting_encodes_an_instruction_once_until_the_weights_change(monkeypatch: pytest.MonkeyPatch) -> None:
     """q_values keeps the learner's networks' instruction encodings between weight changes (an
-    update, a target sync, loaded weights), and always equals the plain forward."""
+    update, a target sync, loaded weights, a grown head), and always equals the plain forward."""
     learner, batch = make_learner(optimizer="adam", learning_rate=1e-2, target_tau=0.5), make_batch()
     features, tokens = batch.features[:4], batch.tokens[[0, 1, 0, 1]]
     encoded: list[int] = []
@@ -129,7 +129,8 @@ def test_acting_encodes_an_instruction_once_until_the_weights_change(monkeypatch
             return network(torch.from_numpy(features), torch.from_numpy(tokens)).numpy()
 
     for change in (lambda: None, lambda: learner.update(batch), learner.sync_target,
-                   lambda: learner.load_weights(make_learner().online.state_dict())):
+                   lambda: learner.load_weights(make_learner().online.state_dict()),
+                   lambda: learner.grow_actions(learner.online.n_actions + 1)):
         change()
         expected = [plain(network) for network in (learner.online, learner.target)]
         encoded.clear()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from icl_policy_node.core.model import PAD_ID, build_q_network, make_target
+from icl_policy_node.core.model import PAD_ID, TextEncodings, build_q_network, make_target
 
 FEATURE_DIM = 12
 
@@ -144,3 +144,26 @@ def test_forward_is_text_features_then_q_from_text(embedding: np.ndarray) -> Non
     features, ids = torch.randn(5, FEATURE_DIM), tokens(5)
     torch.testing.assert_close(net(features, ids), net.q_from_text(features, net.text_features(ids)))
     torch.testing.assert_close(net.text_features(ids)[1], net.encode_text(ids[1:2])[0])
+
+
+def test_text_encodings_encode_each_new_row_once_and_keep_the_newest_within_the_bound(
+        embedding: np.ndarray, monkeypatch: pytest.MonkeyPatch) -> None:
+    net = build_q_network(FEATURE_DIM, embedding, 3)
+    ids = tokens(4).numpy()
+    rows = ids[[0, 1, 0, 2]]
+    expected = net.text_features(torch.from_numpy(rows))
+    encoded: list[int] = []
+    honest = net.encode_text
+    monkeypatch.setattr(net, "encode_text", lambda ids: encoded.append(len(ids)) or honest(ids))
+    encodings = TextEncodings(net, bound=3)
+    torch.testing.assert_close(encodings.rows(rows), expected)
+    assert encoded == [3], "the three new rows in one LSTM call"
+    encoded.clear()
+    encodings.rows(ids[[2, 0]])
+    assert encoded == [] and len(encodings) == 3
+    encodings.rows(ids[[3]])  # a fourth row: the least recently read (row 1) goes
+    assert encoded == [1] and len(encodings) == 3 and ids[1] not in encodings and ids[0] in encodings
+    encodings.clear()
+    assert len(encodings) == 0 and ids[0] not in encodings
+    with pytest.raises(ValueError, match="bound"):
+        TextEncodings(net, bound=0)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -219,19 +220,24 @@ def test_the_policys_short_path_gives_the_full_networks_q_values() -> None:
             assert action == int(full.argmax()) and np.allclose(q_values, full.numpy(), atol=1e-5)
 
 
-def test_the_policy_keeps_the_text_features_of_the_newest_texts_only() -> None:
+def test_the_policy_keeps_the_text_features_of_the_newest_texts_only(monkeypatch: pytest.MonkeyPatch) -> None:
     from icl_instruction_node.core.catalogue import ALL_OBJECTS, PICKABLE
     from icl_policy_node.core.policy import TEXT_CACHE_SIZE, Policy
     from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 
     policy = Policy.from_checkpoint(shipped_checkpoint_path(), device="cpu")
+    encoded: list[int] = []
+    honest = policy.network.encode_text
+    monkeypatch.setattr(policy.network, "encode_text", lambda ids: encoded.append(len(ids)) or honest(ids))
     plans = [Plan("x", (Find(a), Pick(b))) for a in ALL_OBJECTS for b in PICKABLE][:TEXT_CACHE_SIZE + 10]
     first = policy.text_features(plans[0])
-    assert policy.text_features(plans[0]) is first, "cached per text"
+    torch.testing.assert_close(policy.text_features(plans[0]), first)
+    assert encoded == [1], "encoded once per text"
     for plan in plans[1:]:
         policy.text_features(plan)
-    assert len(policy._text_features) == TEXT_CACHE_SIZE and plans[0].model_text not in policy._text_features
-    assert policy.text_features(plans[-1]) is policy._text_features[plans[-1].model_text]
+    assert len(policy.text_encodings) == TEXT_CACHE_SIZE
+    assert policy.tokens(plans[0])[0] not in policy.text_encodings and policy.tokens(plans[-1])[0] in policy.text_encodings
+    torch.testing.assert_close(policy.text_features(plans[0]), first)  # encoded again, the same
 
 
 # --- the node, in its own process, against a real sim node ----------------------------------

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import functools
+from collections import OrderedDict
 from typing import Sequence
 
 import numpy as np
@@ -96,6 +97,51 @@ class MultimodalQNetwork(nn.Module):
             grown.weight[: old.out_features] = old.weight
             grown.bias[: old.out_features] = old.bias
         self.advantage = grown
+
+
+class TextEncodings:
+    """E_text of each distinct instruction (token row) under one network, kept until :meth:`clear`.
+
+    Acting reads a handful of instructions over and over, and their encodings change only with the
+    network's weights: a learner clears them on every weight change, a frozen policy never. With a
+    ``bound`` only the newest that many rows are kept (a policy that reads anyone's texts).
+    """
+
+    def __init__(self, network: MultimodalQNetwork, bound: int | None = None) -> None:
+        if bound is not None and bound < 1:
+            raise ValueError(f"bound must be >= 1 or None, got {bound}")
+        self.network = network
+        self.bound = bound
+        self._rows: OrderedDict[bytes, torch.Tensor] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __contains__(self, row: np.ndarray) -> bool:
+        return np.asarray(row, dtype=np.int64).tobytes() in self._rows
+
+    @torch.inference_mode()
+    def rows(self, tokens: np.ndarray) -> torch.Tensor:
+        """E_text per row of ``tokens`` (N x T int64 -> N x hidden, on the network's device); each
+        row not kept yet is encoded once, all of them in one LSTM call."""
+        tokens = np.ascontiguousarray(tokens, dtype=np.int64)
+        keys = [row.tobytes() for row in tokens]
+        new = {key: row for key, row in zip(keys, tokens) if key not in self._rows}
+        if new:
+            device = next(self.network.parameters()).device
+            encoded = self.network.encode_text(torch.from_numpy(np.stack(list(new.values()))).to(device))
+            self._rows.update(zip(new, encoded))
+        text = torch.stack([self._rows[key] for key in keys])
+        if self.bound is not None:
+            for key in keys:
+                self._rows.move_to_end(key)
+            while len(self._rows) > self.bound:
+                self._rows.popitem(last=False)
+        return text
+
+    def clear(self) -> None:
+        """Forget every encoding (the network's weights changed)."""
+        self._rows.clear()
 
 
 @functools.lru_cache(maxsize=16)

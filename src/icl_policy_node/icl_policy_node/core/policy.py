@@ -17,7 +17,6 @@ of the full network (``tests/test_policy_node.py``).
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to_tensor
 from icl_policy_node.core.feature_history import FeatureHistory, newest_frame, stacked_dim
 from icl_policy_node.core.loop_guard import LoopGuard
-from icl_policy_node.core.model import build_q_network
+from icl_policy_node.core.model import TextEncodings, build_q_network
 
 #: How many plan texts' LSTM features a policy keeps (plans arrive from anyone on the domain).
 TEXT_CACHE_SIZE = 64
@@ -60,7 +59,7 @@ class Policy:
         except RuntimeError as error:
             raise CheckpointError(f"checkpoint weights do not fit the MDQN: {error}") from None
         self.network.to(self.device).eval()
-        self._text_features: OrderedDict[str, torch.Tensor] = OrderedDict()
+        self.text_encodings = TextEncodings(self.network, bound=TEXT_CACHE_SIZE)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "auto") -> "Policy":
@@ -73,20 +72,14 @@ class Policy:
         """Actions of the network's head (the last trained stage's count)."""
         return self.network.n_actions
 
-    @torch.inference_mode()
+    def tokens(self, plan: Plan) -> np.ndarray:
+        """The plan's model text as the network reads it: 1 x ``max_tokens`` vocabulary ids."""
+        return np.asarray(self.vocabulary.encode(plan.model_text, self.config.max_tokens), dtype=np.int64)[None]
+
     def text_features(self, plan: Plan) -> torch.Tensor:
-        """The LSTM's features (1 x hidden, on the policy's device) of the plan's model text, cached
+        """The LSTM's features (1 x hidden, on the policy's device) of the plan's model text, kept
         per text (the newest :data:`TEXT_CACHE_SIZE`)."""
-        text = plan.model_text
-        cached = self._text_features.get(text)
-        if cached is None:
-            ids = self.vocabulary.encode(text, self.config.max_tokens)
-            cached = self.network.text_features(torch.from_numpy(np.asarray(ids)[None]).to(self.device))
-            self._text_features[text] = cached
-            if len(self._text_features) > TEXT_CACHE_SIZE:
-                self._text_features.popitem(last=False)
-        self._text_features.move_to_end(text)
-        return cached
+        return self.text_encodings.rows(self.tokens(plan))
 
     @torch.inference_mode()
     def act_features(self, features: np.ndarray, plan: Plan, guard: LoopGuard | None = None) -> tuple[int, list[float]]:

@@ -21,7 +21,7 @@ from torch.nn import functional as F
 
 from icl_policy_node.core.devices import native_bfloat16
 from icl_policy_node.core.train_config import OPTIMIZERS
-from icl_policy_node.core.model import MultimodalQNetwork, make_target, split_distinct_states
+from icl_policy_node.core.model import MultimodalQNetwork, TextEncodings, make_target, split_distinct_states
 from icl_policy_node.training.replay_buffer import Batch, RehearsalBatch
 
 
@@ -81,9 +81,9 @@ class DQNLearner:
         self.target = make_target(online)
         self.optimizer = make_optimizer(optimizer, online.parameters(), learning_rate)
         self.allowed = torch.ones(online.n_actions, dtype=torch.bool, device=self.device)
-        #: E_text of the instructions the learner's networks acted on, per (network is the target,
-        #: token row), until those weights change (:meth:`_changed`)
-        self._texts: dict[tuple[bool, bytes], torch.Tensor] = {}
+        #: the instructions the online and the target network acted on, until their weights change
+        self._online_texts = TextEncodings(self.online)
+        self._target_texts = TextEncodings(self.target)
 
     def allow_actions(self, action_ids: tuple[int, ...]) -> None:
         """Act, explore and bootstrap only over ``action_ids`` of the head (a stage's own actions)."""
@@ -108,7 +108,8 @@ class DQNLearner:
 
     def _changed(self) -> None:
         """The online or target weights changed: forget the instruction encodings they gave."""
-        self._texts.clear()
+        self._online_texts.clear()
+        self._target_texts.clear()
 
     def set_learning_rate(self, learning_rate: float) -> None:
         """Use ``learning_rate`` from the next update on (a schedule; a grown head's optimizer keeps it)."""
@@ -122,6 +123,7 @@ class DQNLearner:
             return
         self.online.grow_actions(n_actions)
         self.target = make_target(self.online)
+        self._target_texts = TextEncodings(self.target)
         self.optimizer = make_optimizer(self.optimizer_name, self.online.parameters(), self.learning_rate)
         self.allow_actions(tuple(range(n_actions)))
         self._changed()
@@ -205,8 +207,10 @@ class DQNLearner:
         Acting reads a handful of instructions over and over, so the learner's own networks encode
         each once until their weights change; any other network encodes them at every call."""
         network = network or self.online
-        if network is self.online or network is self.target:
-            text = self._text_features(network is self.target, tokens)
+        if network is self.online:
+            text = self._online_texts.rows(tokens)
+        elif network is self.target:
+            text = self._target_texts.rows(tokens)
         else:
             text = network.text_features(self._tensor(tokens))
         return self.q_values_from_text(features, text, network)
@@ -217,16 +221,6 @@ class DQNLearner:
         """Q-values (N x n_actions) of ``network`` (default: the online one) from image features
         and the instructions' encodings (``text_features``), in float32."""
         return (network or self.online).q_from_text(self._tensor(features), text).cpu().numpy()
-
-    def _text_features(self, target: bool, tokens: np.ndarray) -> torch.Tensor:
-        """E_text of each row of ``tokens`` under the online (or ``target``) network, each distinct
-        row encoded once until the weights change."""
-        keys = [(target, row.tobytes()) for row in tokens]
-        new = {key: row for key, row in zip(keys, tokens) if key not in self._texts}  # each distinct row once
-        if new:
-            network = self.target if target else self.online
-            self._texts.update(zip(new, network.encode_text(self._tensor(np.stack(list(new.values()))))))
-        return torch.stack([self._texts[key] for key in keys])
 
     def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float | np.ndarray,
             rng: np.random.Generator, network: nn.Module | None = None) -> np.ndarray:
