@@ -66,7 +66,8 @@ PREVIOUS_DEFAULT: dict[str, Any] = {"batch_size": 128, "updates_per_step": 0.25,
                                     "target_sync_updates": 250, "bf16_updates": False, "learning_rate_drop": 1.0,
                                     "torch_threads": 1, "guide_fraction": 0.0, "stage_retries": 0,
                                     "check_cycle_stop": False, "check_confirm_episodes": 0, "advantage_alpha": 0.0,
-                                    "failed_start_fraction": 0.0, "epsilon_decay_fraction": 0.2}
+                                    "failed_start_fraction": 0.0, "epsilon_decay_fraction": 0.2,
+                                    "policy_network": "online"}
 
 
 def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step: bool) -> float:

@@ -40,7 +40,9 @@ def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_repeats_its_steps
     policy = Policy.from_checkpoint(SHIPPED_MODEL)
     world = KitchenWorld(WorldConfig(layout="kitchen", image_size=policy.config.image_size))
     episode, rng, cycled = TaskEpisode(world, sampler=StartSampler(world)), np.random.default_rng(7), 0
-    for _ in range(40):
+    for _ in range(300):  # until an episode has cycled (session 17's model: one of its first 300 held-out starts)
+        if cycled:
+            break
         episode.reset(policy.plan, rng, "heldout")
         watch, steps, cycle, ended = CycleWatch(), [], None, False
         watch.earlier_visit(world.state_key(episode.state), 0, world.render_state(episode.state), 0)
@@ -58,7 +60,7 @@ def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_repeats_its_steps
             period = revisit - first
             assert not ended
             assert all(steps[k] == steps[k - period] for k in range(revisit, len(steps)))
-    assert cycled > 0  # the shipped model does loop from some held-out poses
+    assert cycled == 1  # the shipped model does loop from some held-out poses
 
 
 def test_new_views_get_the_greedy_action_and_a_seen_view_the_best_untried_one() -> None:
@@ -88,10 +90,11 @@ def test_views_are_told_apart_by_their_bytes() -> None:
 @pytest.mark.slow
 def test_the_guard_lets_the_shipped_model_find_objects_in_a_layout_it_never_saw() -> None:
     """Greedy, the paper-kitchen model loops in the galley on "find X": over 60 episodes the
-    session-16 model finds 0.38 greedy and 1.00 with the guard (session 15's 0.45 and 0.70,
-    session 14's 0.30 and 0.60, session 12's 0.25 and 0.67, the session-6 model 0.23 and 0.78;
-    when the guard was written, 0.18 and 1.00); 20 episodes here (the session-16 model gives 0.55
-    and 1.00, session 15's 0.35 and 0.65, session 14's 0.25 and 0.55)."""
+    session-17 model finds 0.37 greedy and 0.82 with the guard (session 16's 0.38 and 1.00,
+    session 15's 0.45 and 0.70, session 14's 0.30 and 0.60, session 12's 0.25 and 0.67, the
+    session-6 model 0.23 and 0.78; when the guard was written, 0.18 and 1.00); 20 episodes here
+    (the session-17 model gives 0.40 and 0.80, session 16's 0.55 and 1.00, session 15's 0.35 and
+    0.65, session 14's 0.25 and 0.55)."""
     kwargs = {"episodes": 20, "layout": "galley", "stage": 1, "device": "cpu"}
     greedy = evaluate(SHIPPED_MODEL, **kwargs)
     guarded = evaluate(SHIPPED_MODEL, loop_guard=True, **kwargs)

@@ -308,6 +308,48 @@ def test_the_polyak_target_can_be_the_policy_that_acts_is_checked_and_kept(tmp_p
         assert torch.equal(kept[key], value), key
 
 
+@pytest.mark.slow
+def test_target_after_drop_acts_online_until_a_check_reaches_the_drop_then_a_target_snapshot(
+        tmp_path: Path, encoder_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from icl_policy_node.training.trainer import CurriculumTrainer
+
+    rates, seen = iter([0.5, 0.9, 0.6]), []
+    acting: list[bool] = []
+    honest_step_all = CurriculumTrainer._step_all
+
+    def scripted_check(self: CurriculumTrainer, *args: object) -> float:
+        checked = self._policy_network()
+        seen.append((checked is self.learner.target, {k: v.clone() for k, v in checked.state_dict().items()},
+                     {k: v.clone() for k, v in self.learner.online.state_dict().items()}))
+        return next(rates)
+
+    def watched_step_all(self: CurriculumTrainer, *args: object) -> object:
+        acting.append(self._policy_network() is self.learner.target)
+        return honest_step_all(self, *args)
+
+    monkeypatch.setattr(CurriculumTrainer, "_greedy_success", scripted_check)
+    monkeypatch.setattr(CurriculumTrainer, "_step_all", watched_step_all)
+    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=50,
+                         min_stage_episodes=10, epsilon_decay_fraction=0.4, greedy_check_every=10,
+                         target_tau=0.5, target_sync_updates=10_000, policy_network="target_after_drop",
+                         learning_rate_drop_at=0.85)
+    result = start_run(config, show_progress=False)
+    assert [target for target, _, _ in seen] == [False, False, True], "the target is checked after the 0.9"
+    # the switch synced the target to the online weights that the 0.9 check judged, and then held it
+    # (no Polyak steps at tau 0.5 any more): the third check (0.6) judged that snapshot, not the
+    # online weights that learned on
+    _, judged, _ = seen[1]
+    _, third, online_then = seen[2]
+    assert all(torch.equal(third[k], judged[k]) for k in judged)
+    assert not all(torch.equal(online_then[k], judged[k]) for k in judged)
+    assert True in acting and acting.index(True) > 0 and all(acting[acting.index(True):])
+    kept = load_checkpoint(result.model_path).model_state  # the best check (0.9) is what the stage keeps
+    assert all(torch.equal(kept[k], judged[k]) for k in judged)
+    assert config.replace(policy_network="online").policy_network == "online"
+    with pytest.raises(ConfigError, match="policy_network"):
+        config.replace(policy_network="snapshot")
+
+
 def test_the_reward_is_one_nested_config_and_old_flat_configs_still_load() -> None:
     nested = TrainConfig().replace(**{"reward.shaping": "neutral", "reward.step_penalty": -0.1})
     assert nested.reward.shaping == "neutral" and nested.reward.step_penalty == -0.1

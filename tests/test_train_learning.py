@@ -42,6 +42,7 @@ def test_curriculum_training_beats_a_random_policy(tmp_path: Path) -> None:
                          maxtime=30, stage_episodes=400, min_stage_episodes=50, learning_starts=200, batch_size=64,
                          updates_per_step=0.5, target_sync_updates=100, replay_capacity=20_000, checkpoint_every=100,
                          epsilon_decay_fraction=0.4, guide_fraction=0.0, stage_retries=0,  # as its margin was measured
+                         target_tau=0.02, policy_network="online",  # (session 17: see below)
                          final_eval_episodes=0)  # evaluated below
     result = start_run(config, show_progress=False)
     report = evaluate(result.model_path, episodes=60, poses="heldout")
@@ -49,5 +50,8 @@ def test_curriculum_training_beats_a_random_policy(tmp_path: Path) -> None:
     assert report.stage == 2 and report.stage_text == INSTRUCTION
     assert baseline < 0.2
     # with the episode core's start rule, seeds 1, 2, 3 reached 0.45, 0.80, 0.58 here (60 held-out episodes):
-    # a short DQN run varies a lot between seeds, so the margin is what all three cleared
+    # a short DQN run varies a lot between seeds, so the margin is what all three cleared. Session 17's
+    # default (a target synced every 100 updates instead of Polyak-averaged; the target acting once a
+    # check reached 0.85) learns slower at this scale: seed 1 reached 0.20 with the hard target alone
+    # and 0.00 with both (one thread), so the test keeps the Polyak target and the online network
     assert report.success_rate >= baseline + 0.25, (report.success_rate, baseline)

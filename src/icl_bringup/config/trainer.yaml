@@ -50,8 +50,8 @@
     replay_capacity: 100000
     learning_starts: 1000
     updates_per_step: 0.0625
-    target_sync_updates: 250
-    target_tau: 0.02
+    target_sync_updates: 100     # hard syncs: with target_tau 0, and once the target acts (target_after_drop)
+    target_tau: 0.0
     grad_clip: 10.0
     advantage_alpha: 0.9         # advantage learning: alpha x the action gap off the TD target (0: Double DQN)
     rehearsal_fraction: 0.0      # > 0: that share of each minibatch keeps earlier stages' Q-values
@@ -78,7 +78,7 @@
     check_early_stop: false
     check_cycle_stop: true       # a check episode whose situation comes back fails there (it would loop)
     check_confirm_episodes: 300  # a passing check plays this many more; all together must pass
-    policy_network: online
+    policy_network: target_after_drop  # online, then (a check reached learning_rate_drop_at) the target snapshot
     reward:
       step_penalty: -0.05
       stage_rewards: [5.0, 10.0, 15.0, 20.0]

@@ -24,7 +24,9 @@ ENCODERS: tuple[str, ...] = ("sim", "resnet18")
 #: What the sim encoder's pretraining fits: the world's labels of each frame, or the frame itself (label-free).
 PRETRAIN_OBJECTIVES: tuple[str, ...] = ("labels", "contrastive")
 OPTIMIZERS: tuple[str, ...] = ("rmsprop", "adam")
-POLICY_NETWORKS: tuple[str, ...] = ("online", "target")
+#: The weights that act, are checked and kept; ``target_after_drop``: online until a check of the stage
+#: reached ``learning_rate_drop_at``, then the target, synced every ``target_sync_updates`` from there.
+POLICY_NETWORKS: tuple[str, ...] = ("online", "target", "target_after_drop")
 
 
 #: Flat reward keys of configs written before the reward was nested -> their RewardConfig field.
@@ -91,8 +93,10 @@ class TrainConfig:
     learning_starts: int = parameter(1_000, "environment steps before the first update")
     updates_per_step: float = parameter(0.0625, "gradient updates per environment step (x batch_size: 32 samples "
                                                 "per step)", above=0.0)
-    target_sync_updates: int = parameter(250, "hard target sync period in updates (when target_tau is 0)", low=1)
-    target_tau: float = parameter(0.02, "> 0: Polyak-average the target after every update instead",
+    target_sync_updates: int = parameter(100, "hard target sync period in updates (when target_tau is 0, and "
+                                              "with policy_network target_after_drop once the target acts)",
+                                         low=1)
+    target_tau: float = parameter(0.0, "> 0: Polyak-average the target after every update instead",
                                   low=0.0, high=1.0)
     grad_clip: float = parameter(10.0, "gradient norm clip")
     advantage_alpha: float = parameter(0.9, "advantage learning (Bellemare et al. 2016): the TD target minus "
@@ -157,8 +161,14 @@ class TrainConfig:
                                                  "weights; the stage exits only if all its episodes together "
                                                  "still pass (0: a check of success_window episodes decides)",
                                             low=0)
-    policy_network: str = parameter("online", "the weights that act, are checked and kept: online, or target "
-                                              "(Polyak)", choices=POLICY_NETWORKS)
+    policy_network: str = parameter("target_after_drop", "the weights that act, are checked and kept: online, "
+                                                         "target (a snapshot of the online weights, synced every "
+                                                         "target_sync_updates; Polyak-averaged with target_tau > "
+                                                         "0), or target_after_drop (online until a check of the "
+                                                         "stage reached learning_rate_drop_at, then the target as "
+                                                         "a snapshot: synced to the checked weights there and "
+                                                         "every target_sync_updates after)",
+                                    choices=POLICY_NETWORKS)
     # reward (DESIGN.md): the paper's values with positive shaping; `--set reward.shaping=neutral`
     reward: RewardConfig = parameter(SHAPED_REWARD, "the reward the sim pays (the paper's values, positive "
                                                     "shaping)")
@@ -268,6 +278,7 @@ PRESETS: dict[str, TrainConfig] = {
         bf16_updates=False, learning_rate_drop=1.0, epsilon_decay_fraction=1.0,
         stage_episodes=12_000, min_stage_episodes=12_000, epsilon_restart=0.9, reward=RewardConfig(),
         guide_fraction=0.0, stage_retries=0, advantage_alpha=0.0, failed_start_fraction=0.0,
+        policy_network="online",
     ),
 }
 

@@ -187,6 +187,15 @@ def learning_rate_at(best_check: float | None, config: TrainConfig) -> float:
     return config.learning_rate * (config.learning_rate_drop if dropped else 1.0)
 
 
+def acts_with_target(best_check: float | None, config: TrainConfig) -> bool:
+    """Whether the target network is the stage's policy (it acts, is checked and kept) rather than
+    the online one: always with ``policy_network = "target"``, and with ``"target_after_drop"``
+    once a greedy check of the stage (``best_check``) has reached ``learning_rate_drop_at``."""
+    if config.policy_network == "target_after_drop":
+        return passes(best_check, config.learning_rate_drop_at)
+    return config.policy_network == "target"
+
+
 class SuccessWindow:
     """Success over the last ``size`` episodes *in the order they started*, and the stage's exit rule.
 

@@ -46,8 +46,8 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.train_config import TrainConfig
-from icl_policy_node.training.curriculum import (Stage, SuccessWindow, build_stages, epsilon_at, learning_rate_at,
-                                                  passes, stage_done, training_layouts)
+from icl_policy_node.training.curriculum import (Stage, SuccessWindow, acts_with_target, build_stages, epsilon_at,
+                                                  learning_rate_at, passes, stage_done, training_layouts)
 from icl_policy_node.training.dqn import DQNLearner, NonFiniteLossError
 from icl_policy_node.core.feature_history import newest_frame
 from icl_policy_node.core.loop_guard import CycleWatch, LoopGuard, guard_rows
@@ -191,6 +191,7 @@ class CurriculumTrainer:
         self.device = resolve_device(config.device)
         self.encoder.to(self.device)
         self.learner = self._new_learner(self.stages[0].n_actions)
+        self.policy_is_target = acts_with_target(None, config)
         self.rng = np.random.default_rng(config.seed)
         self.progress = Progress()
         self.rehearsal = RehearsalMemory(seed=config.seed)
@@ -311,6 +312,7 @@ class CurriculumTrainer:
         n_step, episodes = self._fresh_episodes(stage, 0)
         started, greedy, next_check = n_envs, None, max(stage.min_episodes, progress.stage_episodes)
         best: tuple[float, dict[str, torch.Tensor]] | None = None  # best greedy check: (success, weights)
+        self._choose_policy_network(None)
         losses: deque[float] = deque(maxlen=100)
         stage_start, steps_at_start, update_credit = time.perf_counter(), progress.env_steps, 0.0
         bar = tqdm(total=stage.episode_budget, initial=progress.stage_played, desc=stage.name,
@@ -331,6 +333,7 @@ class CurriculumTrainer:
                     continue
                 epsilon = epsilon_at(progress.stage_episodes, stage, config, progress.stage_position == 0)
                 self.learner.set_learning_rate(learning_rate_at(best[0] if best else None, config))
+                self._choose_policy_network(best[0] if best else None)
                 results = self._step_all(episodes, list(range(n_envs)), epsilon, n_step, replay)
                 update_credit += n_envs * config.updates_per_step
                 while len(replay) >= config.learning_starts and update_credit >= 1.0:
@@ -545,10 +548,23 @@ class CurriculumTrainer:
         most = most_successes / size
         return most <= best and not passes(most, self.config.success_threshold)
 
+    def _choose_policy_network(self, best_check: float | None) -> None:
+        """Make the target network the stage's policy where :func:`acts_with_target` says so. Where it
+        takes over within a stage (``target_after_drop``) it becomes a snapshot: synced to the online
+        weights, which that check has just judged, and from then on every ``target_sync_updates``
+        updates instead of Polyak-averaged, for the rest of the stage."""
+        target = acts_with_target(best_check, self.config)
+        if self.config.policy_network == "target_after_drop":
+            if target and not self.policy_is_target:
+                self.learner.sync_target()
+            self.learner.target_tau = 0.0 if target else self.config.target_tau
+        self.policy_is_target = target
+
     def _policy_network(self) -> torch.nn.Module:
         """The weights that act (training episodes, epsilon-greedy, and greedy checks) and that a stage
-        keeps: the online network, or with ``policy_network = "target"`` the Polyak-averaged target."""
-        return self.learner.target if self.config.policy_network == "target" else self.learner.online
+        keeps: the online network, or the target network (a snapshot of the online weights between
+        hard syncs, or Polyak-averaged with ``target_tau``; ``policy_network``)."""
+        return self.learner.target if self.policy_is_target else self.learner.online
 
     def _update(self, replay: ReplayBuffer, stage: Stage) -> float:
         """One update on ``batch_size`` rows: TD transitions of the stage, and (``rehearsal_fraction``
