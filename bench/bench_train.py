@@ -7,7 +7,7 @@
 * ``dqn_updates_per_s``: Double-DQN updates of the full MDQN (5 actions): ``previous`` (batch 128,
   one float32 online forward over s and s' with autograd through both halves, ``unique(dim=0)``)
   against ``default`` (the preset's batch and update: one graph for Q(s, .) only, row-hash unique,
-  bfloat16 autocast, Polyak target), in rounds that alternate the two; medians.
+  bfloat16 autocast where native, its target update), in rounds that alternate the two; medians.
 * ``distinct_states``: the default update on *replayed* minibatches (rows drawn with replacement
   from the kitchen's own transitions under random actions, as a replay buffer holds them: states
   repeat) forwarding each distinct (state, instruction) once and gathering, against forwarding
