@@ -138,6 +138,19 @@ def test_acting_encodes_an_instruction_once_until_the_weights_change(monkeypatch
             for _ in range(2):
                 np.testing.assert_allclose(learner.q_values(features, tokens, network), q, rtol=1e-5, atol=1e-6)
         assert encoded == [2, 2], "each network encodes the two distinct instructions once"
+    hard = make_learner(optimizer="adam", learning_rate=1e-2, target_sync_updates=2)  # a hard target
+    monkeypatch.setattr(type(hard.online), "encode_text",
+                        lambda network, ids: encoded.append((network is hard.target, len(ids))) or honest(network, ids))
+    for update in range(1, 4):
+        hard.update(batch)
+        expected = [plain(network) for network in (hard.online, hard.target)]
+        encoded.clear()
+        for network, q in zip((hard.online, hard.target), expected):
+            np.testing.assert_allclose(hard.q_values(features, tokens, network), q, rtol=1e-5, atol=1e-6)
+        synced = update % 2 == 0
+        # the online network re-encodes after every update, the hard target only after a sync (and
+        # the first time it acts)
+        assert encoded == [(False, 2)] + ([(True, 2)] if synced or update == 1 else []), (update, encoded)
 
 @pytest.mark.slow
 def test_updates_fit_a_fixed_batch_and_sync_the_target() -> None:

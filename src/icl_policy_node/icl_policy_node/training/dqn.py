@@ -193,11 +193,12 @@ class DQNLearner:
         torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.grad_clip)
         self.optimizer.step()
         self.updates += 1
+        self._online_texts.clear()
         if self.target_tau > 0:
             polyak_update(self.target, self.online, self.target_tau)
+            self._target_texts.clear()
         elif self.updates % self.target_sync_updates == 0:
             self.sync_target()
-        self._changed()
         return value
 
     @torch.inference_mode()
