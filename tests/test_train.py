@@ -160,6 +160,12 @@ def test_objects_by_name_or_count() -> None:
     (["--set", "failed_start_fraction=nan"], "failed_start_fraction must be in [0, 1], got nan"),
     (["--set", "failed_start_epsilon=inf"], "failed_start_epsilon must be in [0, 1], got inf"),
     (["--set", "advantage_alpha=inf"], "advantage_alpha"),
+    (["--set", "policy_network=snapshot"], "unsupported policy_network 'snapshot'; supported: online, target, "
+                                           "target_after_drop"),
+    (["--set", "policy_network=nan"], "unsupported policy_network 'nan'"),
+    (["--set", "target_sync_updates=0"], "target_sync_updates"),
+    (["--set", "target_sync_updates=inf"], "bad value for target_sync_updates"),
+    (["--set", "target_tau=nan"], "target_tau must be in [0, 1], got nan"),
     (["--encoder", "vgg"], "unsupported encoder 'vgg'"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
