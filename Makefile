@@ -9,7 +9,7 @@ ROS2_TOOLS ?= ../shared/ros2-tools
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 
-.PHONY: venv test demo colcon bench clean
+.PHONY: venv test demo colcon bench bench-check clean
 
 $(STAMP): requirements.txt $(SETUPS)
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -33,6 +33,10 @@ colcon: venv
 
 bench: venv
 	$(VENV)/bin/icl bench all
+
+# the quick benchmarks against the committed results (about 1.5 min): run it before every stop
+bench-check: venv
+	$(VENV)/bin/icl bench check
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log

@@ -16,12 +16,15 @@ plan). The cases run the same checkpoint on the same frames:
 - ``dds_camera``: the same in camera mode (``mode:=camera``, ``min_action_period:=0``): the frame
   alone causes the command.
 
-Each process has its own ROS domain, localhost discovery, Fast DDS. ``--runs`` repeats the
-process cases (interleaved, so a busy spell of the shared machine hits all of them); each run's
-figures and the load average (1 min, ``os.getloadavg``) before it are kept, and the summary is
-the run with the median ``dds`` p95. Latencies are per frame, after ``--warmup`` frames; the
-figures are p50 / p95 / mean in ms, each also as the excess over the echo of the same run.
-Writes ``bench/results/latency.json``.
+Each process has its own ROS domain, localhost discovery, Fast DDS. ``--runs`` repeats every
+case, ``in_process`` included (interleaved, so a busy spell of the shared machine hits all of
+them); each run's figures and the load average (1 min, ``os.getloadavg``) before it are kept, and
+the summary is the run with the median ``dds`` p95. Latencies are per frame, after ``--warmup``
+frames; the figures are p50 / p95 / mean in ms, each also as the excess over the echo of the same
+run. Each run's ``budget_ms`` is what the node may take: its ``in_process`` p95 + its ``echo`` p95
++ :data:`NODE_ALLOWANCE_MS`; ``within_budget`` says whether its ``dds`` p95 stayed inside. The
+headline's figures are each case's p95, the median over the runs (``median_p95_ms``).
+Writes ``bench/results/latency.json`` (or ``--output``).
 """
 from __future__ import annotations
 
@@ -58,6 +61,8 @@ from icl_sim_node.core.world import KitchenWorld, WorldConfig
 RESULT = Path(__file__).resolve().parent / "results" / "latency.json"
 #: The process cases and the command line of each (after the interpreter or console script).
 CASES = ("echo", "dds", "dds_camera")
+#: What the policy node may add to inference and DDS (the echo) at p95, in ms.
+NODE_ALLOWANCE_MS = 0.5
 
 
 def kitchen_frames(count: int, image_size: int, seed: int) -> list[np.ndarray]:
@@ -197,13 +202,19 @@ def _check_alive(process: subprocess.Popen, log: Path) -> None:
         raise RuntimeError(f"the node exited with status {process.returncode}: {log.read_text()[-2000:]}")
 
 
-def run_cases(args: argparse.Namespace, frames: list[np.ndarray], folder: Path) -> list[dict]:
-    """``args.runs`` runs of every process case; per run: each case's summary, its excess over the
-    echo, and the load average before the run."""
+def median_over_runs(runs: list[dict], case: str) -> float:
+    """The median over ``runs`` of ``case``'s p95 (the headline's figures: steadier than one run's
+    on a shared machine)."""
+    return round(float(np.median([run[case]["p95_ms"] for run in runs])), 3)
+
+
+def run_cases(args: argparse.Namespace, policy: Policy, frames: list[np.ndarray], folder: Path) -> list[dict]:
+    """``args.runs`` runs of every case; per run: each case's summary, the process cases' excess
+    over the echo, the node's budget and the load average before the run."""
     runs = []
     for run in range(args.runs):
         load = load_average()
-        cases = {}
+        cases = {"in_process": summary(in_process(policy, frames, PAPER_PLAN, args.warmup))}
         for offset, case in enumerate(CASES):
             seconds = over_dds(node_command(case, args.checkpoint.resolve(), args.torch_threads), frames, PAPER_PLAN,
                                args.warmup, args.domain_id + offset, folder / f"{case}.log")
@@ -211,9 +222,12 @@ def run_cases(args: argparse.Namespace, frames: list[np.ndarray], folder: Path) 
         for case in CASES[1:]:
             cases[case]["over_echo_p50_ms"] = round(cases[case]["p50_ms"] - cases["echo"]["p50_ms"], 3)
             cases[case]["over_echo_p95_ms"] = round(cases[case]["p95_ms"] - cases["echo"]["p95_ms"], 3)
-        runs.append({"run": run + 1, "load_average_1min": load, **cases})
+        budget = round(cases["in_process"]["p95_ms"] + cases["echo"]["p95_ms"] + NODE_ALLOWANCE_MS, 3)
+        runs.append({"run": run + 1, "load_average_1min": load, **cases, "budget_ms": budget,
+                     "within_budget": cases["dds"]["p95_ms"] <= budget})
         print(f"run {run + 1}: load {load}; " + "; ".join(f"{case} p50 {cases[case]['p50_ms']} p95 {cases[case]['p95_ms']}"
-                                                       for case in CASES), file=sys.stderr)
+                                                       for case in ("in_process", *CASES))
+              + f"; budget {budget}", file=sys.stderr)
     return runs
 
 
@@ -241,28 +255,32 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--runs must be >= 1, got {args.runs}")
     torch.set_num_threads(args.torch_threads)
     policy = Policy.from_checkpoint(args.checkpoint)
-    frames = kitchen_frames(args.frames, policy.config.image_size, args.seed)
-    baseline = in_process(policy, frames, PAPER_PLAN, args.warmup)
+    frames = kitchen_frames(args.frames, policy.config.task.image_size, args.seed)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as folder:
-        runs = run_cases(args, frames, Path(folder))
+        runs = run_cases(args, policy, frames, Path(folder))
     median = sorted(runs, key=lambda run: run["dds"]["p95_ms"])[len(runs) // 2]
     result = {
         "benchmark": "latency",
         "what": "camera frame published -> command received (Twist or /gripper request), ms",
-        "checkpoint": str(args.checkpoint), "image_size": policy.config.image_size, "encoder": policy.config.encoder,
+        "checkpoint": str(args.checkpoint), "image_size": policy.config.task.image_size, "encoder": policy.config.encoder.name,
         "frames": args.frames, "warmup": args.warmup, "seed": args.seed, "torch_threads": args.torch_threads,
-        "in_process": summary(baseline),
+        "node_allowance_ms": NODE_ALLOWANCE_MS,
         "median_run": median["run"],
-        **{case: median[case] for case in CASES},
+        **{case: median[case] for case in ("in_process", *CASES, "budget_ms", "within_budget")},
+        "runs_within_budget": sum(run["within_budget"] for run in runs),
         "load_average_1min": median["load_average_1min"],
         "runs": runs,
     }
-    floor = ("bare rclpy Image -> Twist echo, p95", median["echo"]["p95_ms"])
-    headline = [Figure("frame -> command over DDS, sim mode, p95", median["dds"]["p95_ms"], "ms", *floor),
-                Figure("frame -> command over DDS, camera mode, p95", median["dds_camera"]["p95_ms"], "ms", *floor),
-                Figure("frame -> command over DDS, sim mode, p95", median["dds"]["p95_ms"], "ms",
-                       "Policy.act in one process, p95", result["in_process"]["p95_ms"])]
+    p95 = {case: median_over_runs(runs, case) for case in ("in_process", *CASES)}
+    result["median_p95_ms"] = p95
+    floor = ("bare rclpy Image -> Twist echo, p95", p95["echo"])
+    headline = [Figure("frame -> command over DDS, sim mode, p95", p95["dds"], "ms", *floor),
+                Figure("frame -> command over DDS, camera mode, p95", p95["dds_camera"], "ms", *floor),
+                Figure("frame -> command over DDS, sim mode, p95", p95["dds"], "ms",
+                       "Policy.act in one process, p95", p95["in_process"]),
+                Figure("frame -> command over DDS, sim mode, p95", p95["dds"], "ms",
+                       "Policy.act p95 + echo p95", round(p95["in_process"] + p95["echo"], 3))]
     write_result(args.output, result, headline)
     print(json.dumps(result, indent=2))
     return 0

@@ -58,16 +58,16 @@ from icl_policy_node.training.replay_buffer import Batch
 from icl_policy_node.training.training_run import start_run
 
 RESULT = Path(__file__).resolve().parent / "results" / "train.json"
-#: The default preset's values before the speed and stability work of issue 9 (the "previous way"):
+#: The default preset's values before the speed and stability work (the "previous way"):
 #: the update, the target, one torch thread, no guide, retries or failed starts, checks played to
 #: ``maxtime`` and decided on their first 100 episodes, epsilon decaying over 20 % of a stage. (That
 #: the budget counts the checks' episodes holds both ways.)
-PREVIOUS_DEFAULT: dict[str, Any] = {"batch_size": 128, "updates_per_step": 0.25, "target_tau": 0.0,
-                                    "target_sync_updates": 250, "bf16_updates": False, "learning_rate_drop": 1.0,
-                                    "torch_threads": 1, "guide_fraction": 0.0, "stage_retries": 0,
-                                    "check_cycle_stop": False, "check_confirm_episodes": 0, "advantage_alpha": 0.0,
-                                    "failed_start_fraction": 0.0, "epsilon_decay_fraction": 0.2,
-                                    "policy_network": "online"}
+PREVIOUS_DEFAULT: dict[str, Any] = {"optimisation.batch_size": 128, "optimisation.updates_per_step": 0.25, "dqn.target_tau": 0.0,
+                                    "dqn.target_sync_updates": 250, "optimisation.bf16_updates": False, "optimisation.learning_rate_drop": 1.0,
+                                    "run.torch_threads": 1, "exploration.guide_fraction": 0.0, "curriculum.stage_retries": 0,
+                                    "checks.cycle_stop": False, "checks.confirm_episodes": 0, "dqn.advantage_alpha": 0.0,
+                                    "exploration.failed_start_fraction": 0.0, "exploration.epsilon_decay_fraction": 0.2,
+                                    "dqn.policy_network": "online"}
 
 
 def step_rate(backend: InProcessBackend, actions: np.ndarray, encode_every_step: bool) -> float:
@@ -175,15 +175,15 @@ def make_learner(config: TrainConfig, previous: bool, learner: type[DQNLearner] 
     (of class ``learner``)."""
     network = build_q_network(128, np.random.default_rng(0).normal(size=(40, 50)).astype(np.float32), 5)
     if previous:
-        return PreviousLearner(network, config.optimizer, config.learning_rate, config.grad_clip,
-                               config.target_sync_updates)
-    return learner(network, config.optimizer, config.learning_rate, config.grad_clip, config.target_sync_updates,
-                   target_tau=config.target_tau, bf16=config.bf16_updates)
+        return PreviousLearner(network, config.optimisation.optimizer, config.optimisation.learning_rate, config.optimisation.grad_clip,
+                               config.dqn.target_sync_updates)
+    return learner(network, config.optimisation.optimizer, config.optimisation.learning_rate, config.optimisation.grad_clip, config.dqn.target_sync_updates,
+                   target_tau=config.dqn.target_tau, bf16=config.optimisation.bf16_updates)
 
 
 def update_rates(configs: dict[str, tuple[TrainConfig, bool]], updates: int, rounds: int) -> dict[str, float]:
     """Median updates/s per case over ``rounds`` alternating rounds of ``updates`` updates each."""
-    return time_updates({name: (make_learner(config, previous), config.batch_size, 1)
+    return time_updates({name: (make_learner(config, previous), config.optimisation.batch_size, 1)
                          for name, (config, previous) in configs.items()}, updates, rounds)
 
 
@@ -218,20 +218,19 @@ def forced_precision_learner(config: TrainConfig, bf16: bool) -> DQNLearner:
 
 def learning_rate_case(config: TrainConfig, previous: bool, episodes: int, folder: Path) -> dict[str, float]:
     """Env steps/s of a stage-1 run of ``episodes`` episodes that learns (no greedy checks)."""
-    config = config.replace(instruction="find the bread", stage_episodes=episodes, min_stage_episodes=episodes,
-                            runs_dir=str(folder), exp_name="previous" if previous else "default")
+    config = config.replace(**{"task.instruction": "find the bread", "curriculum.stage_episodes": episodes, "curriculum.min_stage_episodes": episodes, "run.runs_dir": str(folder), "run.exp_name": "previous" if previous else "default"})
     with previous_update(previous):
         (stage,) = start_run(config, show_progress=False).stages
     return {"env_steps": stage["env_steps"], "seconds": stage["seconds"],
             "env_steps_per_s": round(stage["env_steps"] / stage["seconds"], 1),
-            "updates": int(stage["env_steps"] * config.updates_per_step)}
+            "updates": int(stage["env_steps"] * config.optimisation.updates_per_step)}
 
 
 def stages_case(config: TrainConfig, previous: bool, folder: Path, pretrain_seconds: float) -> dict[str, Any]:
     """One full run of the paper's example; per stage its attempts, env steps/s (training and
     checks), wall time (pretraining included) and the greedy held-out success of its checkpoint
     on 150 episodes; the time each first reached 0.95."""
-    config = config.replace(runs_dir=str(folder), exp_name="previous" if previous else "default")
+    config = config.replace(**{"run.runs_dir": str(folder), "run.exp_name": "previous" if previous else "default"})
     with previous_update(previous):
         result = start_run(config, show_progress=False)
     elapsed, stages, steps_before = pretrain_seconds, [], 0
@@ -267,18 +266,18 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--learning must be >= 0 episodes, got {args.learning}")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    default = preset("default").replace(torch_threads=args.threads, device="cpu")
+    default = preset("default").replace(**{"run.torch_threads": args.threads, "run.device": "cpu"})
     previous = default.replace(**PREVIOUS_DEFAULT)
-    result: dict[str, Any] = {"torch_threads": args.threads}
-    config = TrainConfig(n_envs=8)
+    result: dict[str, Any] = {"run.torch_threads": args.threads}
+    config = TrainConfig().replace(**{"run.n_envs": 8})
     encoder = build_encoder("sim", SimCNN().state_dict())
-    actions = np.random.default_rng(0).integers(0, 3, (args.steps, config.n_envs))
+    actions = np.random.default_rng(0).integers(0, 3, (args.steps, config.run.n_envs))
     backend = InProcessBackend.from_config(config, encoder)
     load = load_average()
     step_rate(backend, actions, encode_every_step=False)  # warm-up: fills the feature cache
     cached = step_rate(backend, actions, encode_every_step=False)
     uncached = step_rate(backend, actions, encode_every_step=True)
-    replayed = replayed_batches(backend, actions, default.batch_size, 4)
+    replayed = replayed_batches(backend, actions, default.optimisation.batch_size, 4)
     backend.close()
     result["env_steps_per_s"] = {"cached": round(cached), "render_encode": round(uncached),
                                  "speedup": round(cached / uncached, 1), "distinct_states": backend.cache_states()[backend.layout],
@@ -287,33 +286,33 @@ def main(argv: list[str] | None = None) -> int:
     rates = update_rates({"previous": (previous, True), "default": (default, False)}, args.updates, args.rounds)
     result["dqn_updates_per_s"] = {
         "previous": round(rates["previous"], 1), "default": round(rates["default"], 1),
-        "batch_previous_default": [previous.batch_size, default.batch_size],
-        "samples_per_s_previous_default": [round(rates["previous"] * previous.batch_size),
-                                           round(rates["default"] * default.batch_size)],
-        "speedup_samples": round(rates["default"] * default.batch_size / (rates["previous"] * previous.batch_size), 2),
+        "batch_previous_default": [previous.optimisation.batch_size, default.optimisation.batch_size],
+        "samples_per_s_previous_default": [round(rates["previous"] * previous.optimisation.batch_size),
+                                           round(rates["default"] * default.optimisation.batch_size)],
+        "speedup_samples": round(rates["default"] * default.optimisation.batch_size / (rates["previous"] * previous.optimisation.batch_size), 2),
         "load_before_after": [load, load_average()]}
     load = load_average()
-    rates = time_updates({"row_by_row": (make_learner(default, False, RowByRowLearner), default.batch_size, args.threads),
-                          "distinct": (make_learner(default, False), default.batch_size, args.threads)},
+    rates = time_updates({"row_by_row": (make_learner(default, False, RowByRowLearner), default.optimisation.batch_size, args.threads),
+                          "distinct": (make_learner(default, False), default.optimisation.batch_size, args.threads)},
                          args.updates, args.rounds, replayed)
     result["distinct_states"] = {"updates_per_s": {name: round(rate, 1) for name, rate in rates.items()},
                                  "distinct_share": round(distinct_share(replayed), 3),
                                  "speedup": round(rates["distinct"] / rates["row_by_row"], 2),
                                  "load_before_after": [load, load_average()]}
     load = load_average()
-    rates = time_updates({"float32": (forced_precision_learner(default, False), default.batch_size, args.threads),
-                          "bfloat16": (forced_precision_learner(default, True), default.batch_size, args.threads)},
+    rates = time_updates({"float32": (forced_precision_learner(default, False), default.optimisation.batch_size, args.threads),
+                          "bfloat16": (forced_precision_learner(default, True), default.optimisation.batch_size, args.threads)},
                          args.updates, args.rounds)
     native = native_bfloat16(torch.device("cpu"))
     result["update_precision"] = {
         "native_bfloat16": native, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "batch": default.batch_size, "samples_per_s": {name: round(rate * default.batch_size) for name, rate in rates.items()},
+        "batch": default.optimisation.batch_size, "samples_per_s": {name: round(rate * default.optimisation.batch_size) for name, rate in rates.items()},
         "trainer_uses": "bfloat16" if native else "float32",
         "load_before_after": [load, load_average()]}
     load = load_average()
     cpus = os.cpu_count() or 1
-    rates = time_updates({"1": (make_learner(default, False), default.batch_size, 1),
-                          str(cpus): (make_learner(default, False), default.batch_size, cpus)}, args.updates, args.rounds)
+    rates = time_updates({"1": (make_learner(default, False), default.optimisation.batch_size, 1),
+                          str(cpus): (make_learner(default, False), default.optimisation.batch_size, cpus)}, args.updates, args.rounds)
     result["update_threads"] = {"updates_per_s": {threads: round(rate, 1) for threads, rate in rates.items()},
                                 "speedup": round(rates[str(cpus)] / rates["1"], 2),
                                 "load_before_after": [load, load_average()]}
@@ -321,11 +320,11 @@ def main(argv: list[str] | None = None) -> int:
         encoder_path = Path(folder) / "encoder_sim.pt"
         started = time.perf_counter()
         if args.learning or args.stages:
-            pretrained = pretrain_sim_encoder(default.layout, default.image_size, default.pretrain_frames,
-                                              default.pretrain_epochs, default.seed)
-            save_encoder(encoder_path, pretrained, default.layout)
+            pretrained = pretrain_sim_encoder(default.task.layout, default.task.image_size, default.encoder.pretrain_frames,
+                                              default.encoder.pretrain_epochs, default.seed)
+            save_encoder(encoder_path, pretrained, default.task.layout)
         pretrain_seconds = time.perf_counter() - started
-        default, previous = (c.replace(encoder_weights=str(encoder_path)) for c in (default, previous))
+        default, previous = (c.replace(**{"encoder.weights": str(encoder_path)}) for c in (default, previous))
         if args.learning:
             load = load_average()
             result["learning"] = {name: learning_rate_case(config, name == "previous", args.learning, Path(folder))

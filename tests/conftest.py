@@ -41,7 +41,7 @@ def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     from policy_fixtures import TINY_TRAINING
 
     folder = tmp_path_factory.mktemp("tiny_run")
-    result = start_run(TrainConfig(runs_dir=str(folder), seed=3, **TINY_TRAINING), show_progress=False,
+    result = start_run(TrainConfig().replace(seed=3, **TINY_TRAINING, **{"run.runs_dir": str(folder)}), show_progress=False,
                        run_dir=folder / "run")
     yield result.model_path
     shutil.rmtree(folder, ignore_errors=True)

@@ -6,6 +6,8 @@ Tests that need a policy that succeeds use the shipped checkpoint instead.
 from __future__ import annotations
 
 import json
+
+import numpy as np
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable
 
@@ -21,9 +23,9 @@ TWO_STAGES = "find the bread, take it"
 TINY_SIM_SEED = 2
 #: Training settings of a run that takes seconds (every stage, two episodes each).
 TINY_TRAINING: dict[str, Any] = {
-    "objects": (), "stage_episodes": 2, "min_stage_episodes": 0, "pretrain_frames": 60, "pretrain_epochs": 1,
-    "n_envs": 2, "learning_starts": 8, "batch_size": 8, "maxtime": 8, "checkpoint_every": 1000,
-    "final_eval_episodes": 2, "stage_retries": 0,  # seconds-long: no stage is retried
+    "task.objects": (), "curriculum.stage_episodes": 2, "curriculum.min_stage_episodes": 0, "encoder.pretrain_frames": 60, "encoder.pretrain_epochs": 1,
+    "run.n_envs": 2, "optimisation.learning_starts": 8, "optimisation.batch_size": 8, "task.maxtime": 8, "run.checkpoint_every": 1000,
+    "run.final_eval_episodes": 2, "curriculum.stage_retries": 0,  # seconds-long: no stage is retried
 }
 
 
@@ -46,11 +48,7 @@ def tiny_config(runs_dir: Path, encoder_file: Path, **changes: object) -> "Train
     """A quick config on the tiny layout (64 px, 4 envs, short stages)."""
     from icl_policy_node.core.train_config import TrainConfig
 
-    base = TrainConfig(instruction=TWO_STAGES, objects=("bread", "vase"), layout="tiny", image_size=64,
-                       encoder_weights=str(encoder_file), runs_dir=str(runs_dir), exp_name="test", seed=3,
-                       n_envs=4, maxtime=25, stage_episodes=40, min_stage_episodes=10, learning_starts=64,
-                       batch_size=32, replay_capacity=5_000, checkpoint_every=15, epsilon_decay_fraction=0.5,
-                       success_window=20, greedy_check_every=10, final_eval_episodes=3, stage_retries=0)
+    base = TrainConfig().replace(seed=3, **{"task.instruction": TWO_STAGES, "task.objects": ("bread", "vase"), "task.layout": "tiny", "task.image_size": 64, "encoder.weights": str(encoder_file), "run.runs_dir": str(runs_dir), "run.exp_name": "test", "run.n_envs": 4, "task.maxtime": 25, "curriculum.stage_episodes": 40, "curriculum.min_stage_episodes": 10, "optimisation.learning_starts": 64, "optimisation.batch_size": 32, "dqn.replay_capacity": 5_000, "run.checkpoint_every": 15, "exploration.epsilon_decay_fraction": 0.5, "checks.success_window": 20, "checks.every": 10, "run.final_eval_episodes": 3, "curriculum.stage_retries": 0})
     return base.replace(**changes)
 
 
@@ -81,7 +79,7 @@ def greedy_rollout(checkpoint: Path, seed: int, instruction: str, max_steps: int
     policy = Policy.from_checkpoint(checkpoint)
     plan = parse_instruction(instruction)
     guard = LoopGuard() if loop_guard else None
-    config = WorldConfig(layout=layout or policy.config.layout, image_size=policy.config.image_size, seed=seed)
+    config = WorldConfig(layout=layout or policy.config.task.layout, image_size=policy.config.task.image_size, seed=seed)
     with KitchenWorld(config) as world:
         session = SimSession(world, start_set=SimNodeConfig().start_set, seed=seed)  # what the sim node does
         session.reset()
@@ -113,3 +111,16 @@ def start_graph(client: Any) -> tuple[dict[str, list], Any]:
 def last_status(received: dict[str, list]) -> dict[str, Any]:
     """The newest /policy/status document ({} before the first)."""
     return json.loads(received["status"][-1].data) if received["status"] else {}
+
+
+def choose_actions(monkeypatch: Any, choose: Any) -> None:
+    """Make every evaluation episode's greedy choice ``choose()`` (an action id): the evaluated policy's
+    Q-values put that action on top."""
+    from icl_policy_node.training.evaluate import PolicyActor
+
+    def q_values(self: PolicyActor, features: np.ndarray, tokens: np.ndarray) -> np.ndarray:
+        q = np.zeros((len(features), len(self.allowed)), np.float32)
+        q[:, choose()] = 1.0
+        return q
+
+    monkeypatch.setattr(PolicyActor, "q_values", q_values)

@@ -5,8 +5,11 @@
   functions, by ``import`` or by ``importlib.import_module("...")``.
 * The packages are layered icl_common < icl_instruction_node < icl_sim_node < icl_policy_node <
   icl_bringup: none imports a higher one.
-* In icl_policy_node, ``core/`` (inference) imports neither ``training/`` nor ``ros/``, and
-  ``training/`` does not import ``ros/``.
+* In icl_policy_node, ``core/`` (inference) imports neither ``training/``, ``experiments/`` nor
+  ``ros/``; ``training/`` imports neither ``experiments/`` nor ``ros/``; ``experiments/`` does not
+  import ``ros/``.
+* No module imports itself through others: the import graph of ``src/`` (every import, lazy ones
+  included) has no cycle.
 
 The modules are those of the Python packages ``src/<package>/<package>/``; setup.py and the launch
 file are not part of them.
@@ -26,7 +29,8 @@ LAYERS: tuple[str, ...] = ("icl_common", "icl_instruction_node", "icl_sim_node",
 #: Modules that may name ROS modules in strings they import by (the ``icl`` dispatcher).
 IMPORTS_BY_NAME = {"icl_bringup/core/cli.py"}
 #: Which subpackages each subpackage of icl_policy_node must not import.
-POLICY_FORBIDDEN = {"core": {"training", "ros"}, "training": {"ros"}}
+POLICY_FORBIDDEN = {"core": {"training", "experiments", "ros"}, "training": {"experiments", "ros"},
+                    "experiments": {"ros"}}
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,71 @@ def test_policy_inference_and_training_stay_below_their_users(module: Module) ->
     found = [f"line {i.line}: {i.module}" for i in module.imports
              if any(i.module == name or i.module.startswith(name + ".") for name in forbidden)]
     assert not found, f"{module.name} imports {found}"
+
+
+def _module_name(module: Module) -> str:
+    """The dotted import name of a source module (a package's ``__init__`` is the package)."""
+    parts = [module.package, *module.inner.with_suffix("").parts]
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Source module -> the source modules it imports (``from a import b`` names module ``a.b`` where
+    that is a module, else ``a``)."""
+    names = {_module_name(module) for module in MODULES}
+    graph: dict[str, set[str]] = {}
+    for module in MODULES:
+        targets = set()
+        for imported in module.imports:
+            name = imported.module
+            while name and name not in names:
+                name = name.rpartition(".")[0]
+            if name and name != _module_name(module):
+                targets.add(name)
+        graph[_module_name(module)] = targets
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    components: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for other in sorted(graph.get(node, ())):
+            if other not in index:
+                visit(other)
+                low[node] = min(low[node], low[other])
+            elif other in stack:
+                low[node] = min(low[node], index[other])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                top = stack.pop()
+                component.append(top)
+                if top == node:
+                    break
+            if len(component) > 1:
+                components.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return components
+
+
+def test_src_has_no_import_cycles() -> None:
+    cycles = _cycles(_import_graph())
+    assert not cycles, f"import cycles in src/: {cycles}"
+
+
+def test_the_cycle_check_finds_a_cycle_through_three_modules() -> None:
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert _cycles(graph) == [["a", "b", "c"]]
 
 
 def test_the_checks_see_lazy_relative_and_by_name_imports() -> None:

@@ -57,7 +57,7 @@ def test_an_unknown_benchmark_exits_2_naming_it_and_the_choices(checkout: Path, 
                                                                name: str) -> None:
     status, out, err = run(capsys, "--root", str(checkout), name)
     assert (status, out) == (2, "")
-    assert err == f"icl bench: unknown benchmark {name!r}; available: crash, garbled, good, silent, all, summary\n"
+    assert err == f"icl bench: unknown benchmark {name!r}; available: crash, garbled, good, silent, all, summary, check\n"
 
 
 def test_a_root_without_benchmarks_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -102,7 +102,8 @@ def test_write_result_adds_the_machine_and_headline_and_summary_collects_every_b
                        [bench.Figure("frames/s", 300.0, "frames/s", "the old way", 100.0)])
     written = json.loads((results / "good.json").read_text())
     assert written["headline"] == [{"figure": "frames/s", "value": 300.0, "unit": "frames/s",
-                                    "baseline": "the old way", "baseline_value": 100.0, "ratio": 3.0}]
+                                    "baseline": "the old way", "baseline_value": 100.0, "ratio": 3.0,
+                                    "better": "higher"}]
     assert {"platform", "python", "cpus", "load_average_1min"} <= set(written["machine"])
     assert not [path for path in results.iterdir() if path.name.endswith(".tmp")], "a temporary file was left"
     (results / "garbled.json").write_text("{not json")

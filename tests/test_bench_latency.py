@@ -1,5 +1,5 @@
 """``bench/bench_latency.py``: bad flags are refused by name; a short run writes every case against
-the echo floor of the same run."""
+the echo floor and the in-process policy of the same run, and the node's budget."""
 from __future__ import annotations
 
 import json
@@ -38,3 +38,11 @@ def test_a_short_run_reports_each_case_against_the_echo_of_the_same_run(tmp_path
         assert result[case]["over_echo_p50_ms"] == pytest.approx(result[case]["p50_ms"] - result["echo"]["p50_ms"],
                                                                  abs=1e-3)
     assert result["load_average_1min"] >= 0 and result["in_process"]["n"] == 20
+    run = result["runs"][0]
+    assert run["in_process"]["n"] == 20, "the in-process baseline is measured in every run"
+    assert run["budget_ms"] == pytest.approx(run["in_process"]["p95_ms"] + run["echo"]["p95_ms"]
+                                             + bench_latency.NODE_ALLOWANCE_MS, abs=1e-3)
+    assert result["within_budget"] == (result["dds"]["p95_ms"] <= result["budget_ms"])
+    budget = [row for row in result["headline"] if row["baseline"] == "Policy.act p95 + echo p95"]
+    assert budget and budget[0]["baseline_value"] == pytest.approx(result["budget_ms"] - 0.5, abs=1e-3)
+    assert result["median_p95_ms"]["dds"] == result["dds"]["p95_ms"] == budget[0]["value"], "one run: its own"

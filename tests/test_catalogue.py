@@ -20,7 +20,8 @@ from icl_instruction_node.core.catalogue import (
     place_relation,
     pour_substance,
 )
-from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, LAYOUTS, Layout, get_layout
+from icl_sim_node.core.layout_grid import Layout
+from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, LAYOUTS, get_layout
 from icl_sim_node.core.objects import (
     BACKGROUND_SEG_ID,
     COLOURS,

@@ -18,7 +18,7 @@ from icl_policy_node.core.model import build_q_network
 def make_checkpoint(n_actions: int = 5, stage: int = 3, config: TrainConfig | None = None) -> Checkpoint:
     """A checkpoint of an untrained MDQN for the paper's plan (seeded)."""
     torch.manual_seed(0)
-    config = config or TrainConfig(layout="tiny", image_size=64)
+    config = config or TrainConfig().replace(**{"task.layout": "tiny", "task.image_size": 64})
     vocabulary = build_vocabulary(PAPER_PLAN.stages)
     encoder = SimCNN()
     network = build_q_network(SimCNN.feature_dim, vocabulary.embedding_matrix(), n_actions)
@@ -103,7 +103,7 @@ def test_loading_never_runs_code_from_the_file(tmp_path: Path) -> None:
     marker = tmp_path / "pwned"
     path = tmp_path / "hostile.pt"
     torch.save({"format": "icl-mdqn", "format_version": FORMAT_VERSION, "payload": _Hostile(marker)}, path)
-    with pytest.raises(CheckpointError, match="refers to the Python object .*, which is never loaded"):
+    with pytest.raises(CheckpointError, match="refers to .*, an unsafe global the safe loader refuses"):
         load_checkpoint(path)
     assert not marker.exists()
 
@@ -132,7 +132,7 @@ def test_a_file_torch_refuses_is_named_without_torch_s_own_advice(tmp_path: Path
         for torch_text in ("file an issue", "weights_only", "torch.load", "PyTorch"):
             assert torch_text not in message, (what, message)
     assert not [w for w in recwarn if "pickle" in str(w.message)], "torch's pickle-protocol warning is not shown"
-    assert "it refers to the Python object torch.nn.modules.linear.Linear" in str(
+    assert "it refers to torch.nn.modules.linear.Linear, an unsafe global" in str(
         pytest.raises(CheckpointError, load_checkpoint, tmp_path / "module.pt").value)
 
 

@@ -108,9 +108,31 @@ def test_icl_sim_help_from_the_console_script_prints_help_instead_of_starting_th
     assert "config:" not in result.stdout + result.stderr, "the node started"
 
 
+#: The line PyBullet prints to stdout when it is imported.
+PYBULLET_BANNER = "pybullet build time"
+
+
+@pytest.mark.parametrize("args", [["--help"], ["sim", "--help"]])
+def test_help_prints_no_pybullet_banner(args: list[str]) -> None:
+    result = subprocess.run([ICL, *args], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert PYBULLET_BANNER not in result.stdout + result.stderr
+    assert result.stdout.startswith("usage: "), "the help is the first thing printed"
+
+
+def test_no_command_module_imports_pybullet_before_it_draws_a_frame() -> None:
+    probe = ("import importlib, sys; from icl_bringup.core import cli; "
+             "[importlib.import_module(target.split(':')[0]) for target, _ in cli.SUBCOMMANDS.values()]; "
+             "print('pybullet' in sys.modules)")
+    imported = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert imported.returncode == 0, imported.stderr
+    assert imported.stdout.splitlines()[-1] == "False"
+    assert PYBULLET_BANNER not in imported.stdout
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--layout", "nowhere"], "unknown layout 'nowhere'; known: kitchen, galley, island, tiny"),
-    (["--image-size", "8"], "image_size 8 is not allowed; allowed: an int in 16..1024"),
+    (["--image-size", "8"], "image_size must be in [16, 1024], got 8"),
     (["--layout", "tiny", "--objects", "potato"], "layout 'tiny' has no 'potato'; it has: bowl, bread"),
     (["--runs-dir", "{file}"], "runs folder '{file}' is not a folder"),
     (["--instruction", "slice the bread"], "unsupported verb 'slice'"),

@@ -35,8 +35,8 @@ def test_cuda_without_a_gpu_names_the_devices_available(no_gpu: None) -> None:
             resolve_device(name)
     with pytest.raises(DeviceError, match="unknown device 'tpu'"):
         resolve_device("tpu")
-    with pytest.raises(ConfigError, match="unsupported device 'gpu'; supported: auto, cpu, cuda"):
-        TrainConfig(device="gpu")
+    with pytest.raises(ConfigError, match="unsupported run.device 'gpu'; supported: auto, cpu, cuda"):
+        TrainConfig().replace(**{"run.device": "gpu"})
 
 
 def test_train_cli_with_cuda_and_no_gpu_is_exit_2_and_starts_nothing(
@@ -98,7 +98,7 @@ def test_a_torch_threads_out_of_range_is_refused_by_name(threads: int) -> None:
     from icl_policy_node.core.train_config import ConfigError, TrainConfig
 
     with pytest.raises(ConfigError, match="torch_threads"):
-        TrainConfig(torch_threads=threads)
+        TrainConfig().replace(**{"run.torch_threads": threads})
     with pytest.raises(ValueError, match="torch_threads"):
         PolicyNodeConfig(torch_threads=threads)
 
@@ -107,6 +107,6 @@ def test_train_cli_with_a_huge_torch_threads_is_exit_2_naming_it(tmp_path: Path,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:
     from icl_policy_node.training.train_cli import main
 
-    assert main(["--set", f"torch_threads={10**30}", "--runs-dir", str(tmp_path), "--no-progress"]) == 2
+    assert main(["--set", f"run.torch_threads={10**30}", "--runs-dir", str(tmp_path), "--no-progress"]) == 2
     assert "torch_threads must be in [0, 1024]" in capsys.readouterr().err
     assert not any(tmp_path.iterdir()), "nothing started"

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from icl_policy_node.training.dqn import (DQNLearner, NonFiniteLossError, advantage_learning_targets, double_dqn_targets,
+from icl_policy_node.core.greedy import epsilon_greedy
+from icl_policy_node.training.dqn import (DQNLearner, NetworkActor, NonFiniteLossError, advantage_learning_targets, double_dqn_targets,
                                           polyak_update)
 from icl_policy_node.core.model import build_q_network
 from icl_policy_node.training.replay_buffer import Batch
@@ -205,16 +206,23 @@ def test_growing_keeps_online_and_target_in_step() -> None:
                          batch.next_features, batch.discounts))
 
 
+def act(learner: DQNLearner, features: np.ndarray, tokens: np.ndarray, epsilon: object,
+        rng: np.random.Generator) -> np.ndarray:
+    """Epsilon-greedy actions of the learner's online network over its allowed actions, as a rollout acts."""
+    actor = NetworkActor(learner, learner.online)
+    return epsilon_greedy(actor.q_values(features, tokens), actor.allowed, epsilon, rng)
+
+
 def test_epsilon_greedy() -> None:
     learner = make_learner()
     batch = make_batch(200)
     greedy = learner.q_values(batch.features, batch.tokens).argmax(axis=1)
     rng = np.random.default_rng(0)
-    np.testing.assert_array_equal(learner.act(batch.features, batch.tokens, 0.0, rng), greedy)
-    random_actions = learner.act(batch.features, batch.tokens, 1.0, rng)
+    np.testing.assert_array_equal(act(learner, batch.features, batch.tokens, 0.0, rng), greedy)
+    random_actions = act(learner, batch.features, batch.tokens, 1.0, rng)
     assert set(random_actions.tolist()) == {0, 1, 2}
     assert (random_actions != greedy).mean() > 0.4
-    per_row = learner.act(batch.features, batch.tokens, np.where(np.arange(200) < 100, 0.0, 1.0), rng)
+    per_row = act(learner, batch.features, batch.tokens, np.where(np.arange(200) < 100, 0.0, 1.0), rng)
     np.testing.assert_array_equal(per_row[:100], greedy[:100])  # epsilon 0 rows stay greedy
     assert (per_row[100:] != greedy[100:]).mean() > 0.4
 
@@ -228,8 +236,8 @@ def test_masked_actions_are_never_taken_nor_bootstrapped() -> None:
     q = learner.q_values(batch.features, batch.tokens)
     q[:, 3] = -np.inf
     rng = np.random.default_rng(0)
-    np.testing.assert_array_equal(learner.act(batch.features, batch.tokens, 0.0, rng), q.argmax(axis=1))
-    assert set(learner.act(batch.features, batch.tokens, 1.0, rng).tolist()) == {0, 1, 2, 4}
+    np.testing.assert_array_equal(act(learner, batch.features, batch.tokens, 0.0, rng), q.argmax(axis=1))
+    assert set(act(learner, batch.features, batch.tokens, 1.0, rng).tolist()) == {0, 1, 2, 4}
     with torch.no_grad():  # make action 3 the best next action by far: the target must not use it
         learner.online.advantage.bias[3] += 1e6
         learner.target.advantage.bias[3] += 1e6

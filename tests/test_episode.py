@@ -80,6 +80,24 @@ def test_truncation_is_reported_from_max_steps_on(kitchen: KitchenWorld) -> None
     assert [episode.step(1).truncated for _ in range(3)] == [False, True, True]
 
 
+def test_a_masked_action_is_a_no_op_unless_masking_is_off_as_in_the_sim(kitchen: KitchenWorld) -> None:
+    find = PAPER_PLAN.stage(0)  # "find the bread": motions only
+    for mask_actions, expected in ((True, "masked"), (False, "picked or failed")):
+        episode = TaskEpisode(kitchen, REWARD, mask_actions=mask_actions)
+        start = episode.reset(find, np.random.default_rng(0))
+        step = episode.step(3)  # pick up
+        assert step.masked is mask_actions and episode.steps == 1
+        if mask_actions:
+            assert step.outcome.event == "masked" and episode.state == start
+            assert step.reward == pytest.approx(REWARD.scaled_step_penalty) and not step.terminated
+        else:
+            assert step.outcome.event in expected.split(" or ")
+    episode = TaskEpisode(kitchen, REWARD)
+    episode.reset(None, np.random.default_rng(0))
+    assert not episode.step(3).masked, "without a task nothing is masked"
+    assert SimSession(kitchen).episode.mask_actions is False, "the sim's services carry out every action"
+
+
 def _env_episode(seed: int, actions: list[int]) -> list[tuple]:
     env = ICLKitchenEnv(layout="kitchen", instruction=PAPER_PLAN, image_size=32, reward=REWARD, start_set="heldout")
     try:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from policy_fixtures import choose_actions
+
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
 from icl_policy_node.training import evaluate as evaluate_module
 from icl_policy_node.training.inprocess_backend import InProcessBackend
@@ -15,7 +17,7 @@ from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.core.policy import Policy
 from test_checkpoint import make_checkpoint
 
-CONFIG = TrainConfig(layout="tiny", image_size=64, objects=("bread", "vase"), maxtime=30)
+CONFIG = TrainConfig().replace(**{"task.layout": "tiny", "task.image_size": 64, "task.objects": ("bread", "vase"), "task.maxtime": 30})
 
 
 @pytest.fixture
@@ -60,7 +62,7 @@ def test_an_oracle_policy_has_success_and_spl_one(checkpoint_path: Path, monkeyp
         return backends[0].episodes[0].oracle_actions()[0], []
 
     monkeypatch.setattr(InProcessBackend, "from_config", classmethod(capture))
-    monkeypatch.setattr(Policy, "act_features", oracle_action)
+    choose_actions(monkeypatch, lambda: oracle_action(None, None, None)[0])
     report = evaluate_module.evaluate(checkpoint_path, episodes=8, seed=0, stage=2)
     assert report.success_rate == 1.0
     assert report.spl == pytest.approx(1.0)
@@ -106,7 +108,7 @@ def test_every_start_plays_each_object_once_from_each_start_pose_of_the_set(
     report = evaluate_module.evaluate(checkpoint_path, episodes=3, poses="train", every_start=True)
     policy = Policy.from_checkpoint(checkpoint_path, "cpu")
     with KitchenWorld(WorldConfig(layout="tiny", image_size=64)) as world:
-        sampler = StartSampler(world, CONFIG.holdout_fraction)
+        sampler = StartSampler(world, CONFIG.task.holdout_fraction)
         expected = [(name, pose) for name in ("bread", "vase")
                     for pose in sampler.starts(policy.plan.stage(1).retarget(name), "train")]
     assert starts == expected and len(set(starts)) == len(starts) > 6

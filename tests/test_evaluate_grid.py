@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from policy_fixtures import choose_actions
+
 from icl_instruction_node.core.templates import load_instructions
 from icl_policy_node.core.checkpoint import save_checkpoint
 from icl_policy_node.core.policy import Policy
@@ -16,7 +18,7 @@ from icl_policy_node.training.inprocess_backend import InProcessBackend
 from test_checkpoint import make_checkpoint
 
 #: Trained in "tiny" (which lacks most of the paper's objects), short episodes.
-CONFIG = TrainConfig(layout="tiny", image_size=64, objects=("bread", "vase"), maxtime=6)
+CONFIG = TrainConfig().replace(**{"task.layout": "tiny", "task.image_size": 64, "task.objects": ("bread", "vase"), "task.maxtime": 6})
 TEMPLATES = load_instructions("templates")
 
 
@@ -78,7 +80,7 @@ def test_heldout_pairs_of_the_config_form_their_split(checkpoint_path: Path, mon
 
 
 def test_training_split_reads_the_configs_layouts_and_heldout_pairs() -> None:
-    config = CONFIG.replace(layouts="gen:0-2,kitchen", heldout_pairs="apple:sink,pot:stove")
+    config = CONFIG.replace(**{"task.layouts": "gen:0-2,kitchen", "task.heldout_pairs": "apple:sink,pot:stove"})
     layouts, pairs = evaluate_module.training_split(config)
     assert layouts == ("gen:0", "gen:1", "gen:2", "kitchen")
     assert pairs == (("apple", "sink"), ("pot", "stove"))
@@ -104,7 +106,7 @@ def test_an_oracle_policy_succeeds_in_every_cell(checkpoint_path: Path, monkeypa
     def oracle_action(self: Policy, features: object, plan: object, guard: object = None) -> tuple[int, list[float]]:
         return backends[-1].episodes[0].oracle_actions()[0], []
 
-    monkeypatch.setattr(Policy, "act_features", oracle_action)
+    choose_actions(monkeypatch, lambda: oracle_action(None, None, None)[0])
     grid = evaluate_module.evaluate_grid(checkpoint_path, "gen:1001", TEMPLATES[:2], 2, stage=2, maxtime=200,
                                          objects=("bowl",))
     assert [(e.object, e.receptacle, e.success, e.failed) for e in grid.episodes] == [
@@ -121,7 +123,7 @@ def test_a_wrong_pick_ends_the_episode_and_counts_as_a_wrong_action(checkpoint_p
         episode = backends[-1].episodes[0]  # told to take the bowl: the oracle of taking the bread instead
         return episode.sampler.oracle(episode.plan.retarget("bread")).actions_from(episode.state, 0)[0], []
 
-    monkeypatch.setattr(Policy, "act_features", take_the_bread)
+    choose_actions(monkeypatch, lambda: take_the_bread(None, None, None)[0])
     grid = evaluate_module.evaluate_grid(checkpoint_path, "gen:1001", TEMPLATES[:1], 2, stage=2, maxtime=200,
                                          objects=("bowl",))
     assert [(e.success, e.failed) for e in grid.episodes] == [(False, True), (False, True)]

@@ -9,11 +9,13 @@ from typing import Any
 
 import pytest
 
-from icl_policy_node.training import experiments, results_doc, suites
+from icl_policy_node.experiments import cli as experiments, results_doc, suites
 from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.stats import wilson_interval
-from icl_policy_node.training.suite_runner import EvalSpec, LocalExecutor, RunSpec
-from icl_policy_node.training.suites import SUITES, Suite, SuitePlan, run_suite
+from icl_policy_node.experiments.runner import EvalSpec, LocalExecutor, RunSpec
+from icl_policy_node.experiments.campaign import run_suite
+from icl_policy_node.experiments.runner import RayExecutor
+from icl_policy_node.experiments.suites import SUITES, Suite, SuitePlan
 
 pytestmark = pytest.mark.slow
 
@@ -104,11 +106,11 @@ def test_the_report_shows_no_numbers_without_standard_results(stages_root: Path)
 
 def test_a_failing_run_is_reported_and_the_others_go_on(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     def plan(base: Any) -> SuitePlan:
-        return SuitePlan([RunSpec("3-objects", {"objects": ("unicorn",)}, (EvalSpec("final"),)),
-                          RunSpec("2-objects", {"objects": ("bread", "vase")}, (EvalSpec("final"),))],
+        return SuitePlan([RunSpec("3-objects", {"task.objects": ("unicorn",)}, (EvalSpec("final"),)),
+                          RunSpec("2-objects", {"task.objects": ("bread", "vase")}, (EvalSpec("final"),))],
                          {"few": "3-objects", "many": "2-objects", "many_objects": ["bread", "vase"]})
 
-    monkeypatch.setitem(SUITES, "objects", Suite("objects", "broken", "none", {"instruction": "find the bread"}, plan))
+    monkeypatch.setitem(SUITES, "objects", Suite("objects", "broken", "none", {"task.instruction": "find the bread"}, plan))
     summary = run_suite("objects", "quick", seeds=1, root=tmp_path, executor=LocalExecutor(1))  # a spawned worker
     assert summary["failed"] == ["3-objects__s1"]
     assert "unknown object(s) 'unicorn'" in summary["runs"]["3-objects__s1"]["error"]
@@ -138,7 +140,7 @@ def test_the_ray_path_on_a_local_instance(tmp_path: Path) -> None:
     ray = pytest.importorskip("ray", reason="ray is not installed")
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        summary = run_suite("objects", "quick", seeds=1, root=tmp_path, executor=suites.RayExecutor("auto"))
+        summary = run_suite("objects", "quick", seeds=1, root=tmp_path, executor=RayExecutor("auto"))
     finally:
         ray.shutdown()
     assert summary["failed"] == []
@@ -173,7 +175,7 @@ def test_the_table1_suite_trains_every_table1_instruction_on_its_own_object_in_a
         assert [spec.changes["instruction"] for spec in specs] == list(TABLE_I)
         for spec in specs:
             config = base.replace(**spec.changes)
-            assert config.objects == () and config.layout == "kitchen"
+            assert config.task.objects == () and config.task.layout == "kitchen"
             assert check_config(config)[1] == parse_instruction(spec.changes["instruction"])  # the kitchen has every object
 
 

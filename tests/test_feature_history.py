@@ -17,7 +17,7 @@ from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training import train_cli
 from icl_policy_node.training.history_backend import HistoryBackend, with_feature_history
-from icl_policy_node.training.trainer import StepResult
+from icl_policy_node.training.backend import StepResult
 from policy_fixtures import TINY_TRAINING
 
 
@@ -97,7 +97,7 @@ def test_the_backend_wrapper_stacks_each_environment_on_its_own_episode() -> Non
 @pytest.mark.parametrize("value", [0, MAX_HISTORY_FRAMES + 1, -3])
 def test_the_config_refuses_a_history_out_of_range(value: int) -> None:
     with pytest.raises(ConfigError, match="history_frames"):
-        TrainConfig(history_frames=value)
+        TrainConfig().replace(**{"model.history_frames": value})
 
 
 @pytest.mark.parametrize("value", ["0", "two", "2.5", "nan", "99999999999999999999"])
@@ -114,7 +114,7 @@ def history_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pat
     from icl_policy_node.training.training_run import start_run
 
     folder = tmp_path_factory.mktemp("history_run")
-    result = start_run(TrainConfig(runs_dir=str(folder), seed=3, history_frames=3, **TINY_TRAINING),
+    result = start_run(TrainConfig().replace(seed=3, **TINY_TRAINING, **{"run.runs_dir": str(folder), "model.history_frames": 3}),
                        show_progress=False, run_dir=folder / "run")
     summary = json.loads((result.run_dir / "summary.json").read_text())
     assert [row["episodes"] for row in summary["final_model_by_stage"]] == [2, 2, 2, 2], \
@@ -131,7 +131,7 @@ def test_a_history_model_trains_loads_and_needs_the_episodes_history(history_che
 
     policy = Policy.from_checkpoint(history_checkpoint)
     assert policy.history_frames == 3 and policy.input_dim == 3 * policy.encoder.feature_dim
-    assert policy.network.trunk[0].in_features == 3 * policy.encoder.feature_dim + policy.config.lstm_hidden
+    assert policy.network.trunk[0].in_features == 3 * policy.encoder.feature_dim + policy.config.model.lstm_hidden
     stage = PAPER_PLAN.stage(0)
     with pytest.raises(ValueError, match=r"this model reads the last 3 frames: pass the episode's FeatureHistory\(3\)"):
         policy.act(camera_image(), stage)

@@ -62,7 +62,7 @@ def demo_command(out: Path, domain_id: int, *args: str) -> list[str]:
 def test_paper_instruction_succeeds_through_instruction_policy_and_sim_nodes(ros_domain, ros_client, solved_start):
     seed, in_process_steps = solved_start
     trained = load_checkpoint(SHIPPED).config
-    sim_args = ros_args(seed=seed, layout=trained.layout, image_size=trained.image_size)
+    sim_args = ros_args(seed=seed, layout=trained.task.layout, image_size=trained.task.image_size)
     with NodeProcess("sim_node", ros_domain, sim_args), NodeProcess("instruction_node", ros_domain), \
             NodeProcess("policy_node", ros_domain) as policy:  # default checkpoint: the shipped one
         received, _ = start_graph(ros_client)
@@ -128,7 +128,7 @@ def generalist_solved_start() -> tuple[str, int, int]:
 @pytest.mark.timeout(420)
 def test_demo_in_a_generated_kitchen_runs_the_generalist_with_its_loop_guard(ros_domain, tmp_path,
                                                                             generalist_solved_start):
-    assert load_checkpoint(GENERALIST).config.check_loop_guard  # it was checked, and kept, as a guarded policy
+    assert load_checkpoint(GENERALIST).config.checks.loop_guard  # it was checked, and kept, as a guarded policy
     layout, seed, in_process_steps = generalist_solved_start
     result = subprocess.run(demo_command(tmp_path, ros_domain, "--layout", layout, "--seed", str(seed)),
                             capture_output=True, text=True, timeout=220)

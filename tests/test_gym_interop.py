@@ -1,5 +1,6 @@
 """ICLKitchen-v0 as other gymnasium code uses it: registration, time limit, render mode, 0-d array
-actions, the fixed action space with masks, gymnasium's checker and a Stable-Baselines3 loop."""
+actions, the fixed action space with masks (a masked action is a no-op), gymnasium's checker and a
+Stable-Baselines3 loop."""
 from __future__ import annotations
 
 import subprocess
@@ -79,17 +80,33 @@ def test_fixed_action_space_keeps_every_agent_action_and_masks_the_stages_own() 
     assert ICLKitchenEnv(**SMALL, stage=2).action_masks().tolist() == [True] * 4
 
 
-def test_fixed_action_space_carries_out_an_action_the_stage_does_not_offer() -> None:
-    fixed = ICLKitchenEnv(**SMALL, stage=1, fixed_action_space=True)  # "find the bread": no pick, no wash
+def test_a_masked_action_is_a_no_op_paid_the_step_penalty_and_said_in_info() -> None:
+    fixed = ICLKitchenEnv(**SMALL, stage=1, fixed_action_space=True, max_steps=3)  # "find the bread": no pick, no wash
     staged = ICLKitchenEnv(**SMALL, stage=1)
     staged.reset(seed=0)
-    for action, done in ((3, "picked"), (9, "washed")):
-        fixed.reset(seed=0)
-        _, _, _, _, info = fixed.step(np.array(action))
-        assert info["outcome"]["action"] == action and info["outcome"]["event"] in {done, "failed"}
-        assert info["steps"] == 1
+    for action in (3, 9):
+        observation, info = fixed.reset(seed=0)
+        assert not fixed.action_masks()[action]
+        after, reward, terminated, truncated, step_info = fixed.step(np.array(action))
+        assert step_info["masked_action"] is True and step_info["outcome"]["event"] == "masked"
+        assert f"action {action}" in step_info["outcome"]["reason"] and "is masked" in step_info["outcome"]["reason"]
+        assert reward == pytest.approx(-0.05) and not terminated and not truncated
+        assert step_info["state_key"] == info["state_key"] and np.array_equal(after["image"], observation["image"])
+        assert step_info["steps"] == 1 and step_info["events"] == []
         with pytest.raises(ValueError, match=f"action {action} is not allowed"):
             staged.step(action)
+    assert fixed.step(3)[3] is False and fixed.step(3)[3] is True, "masked steps count toward max_steps"
+    fixed.reset(seed=0)
+    assert fixed.step(1)[4]["masked_action"] is False
+
+
+def test_a_masked_action_of_a_table1_stage_is_a_no_op_in_the_stage_s_own_space_too() -> None:
+    env = ICLKitchenEnv(layout="kitchen", image_size=32, instruction="wash the apple")
+    assert env.action_space.n == 10 and np.flatnonzero(~env.action_masks()).tolist() == [4, 5, 7, 8]
+    _, info = env.reset(seed=0)
+    _, reward, terminated, _, step_info = env.step(7)
+    assert step_info["masked_action"] and reward == pytest.approx(-0.05) and not terminated
+    assert step_info["state_key"] == info["state_key"]
 
 
 def test_stable_baselines3_dqn_learns_predicts_and_moves_to_the_next_stage() -> None:

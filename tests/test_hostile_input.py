@@ -19,6 +19,7 @@ import pytest
 from geometry_msgs.msg import Twist
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -26,9 +27,10 @@ from std_srvs.srv import SetBool, Trigger
 from icl_common.core import topics
 from icl_instruction_node.core.catalogue import ALL_OBJECTS
 from icl_instruction_node.core.parser import MAX_LENGTH, PAPER_INSTRUCTION, PAPER_PLAN
-from icl_instruction_node.core.plan import SUBTASK_TYPES, Plan
+from icl_instruction_node.core.plan import MAX_SUBTASKS, SUBTASK_TYPES, Plan
 from icl_sim_node.core.sim_session import SERVICE_ACTIONS, takes_bool
 from icl_sim_node.core.sim_state import SimState, TaskStatus
+from icl_sim_node.core.twist_motion import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED
 from ros_harness import capture_publishers, node_in_process, resolved
 
 #: Inputs that broke nodes before (OverflowError, RecursionError, a 1 MB plan, int()'s digit limit).
@@ -98,11 +100,18 @@ def twists() -> st.SearchStrategy[Twist]:
     return st.builds(build, st.lists(st.floats() | st.sampled_from([1e308, -1e308, 0.3, -2.0]), min_size=6, max_size=6))
 
 
+#: The sim's live parameters, which anyone on the domain may set.
+SIM_LIVE = ("seed", "task_stage", "start_set", "reward.step_penalty", "reward.stage_rewards", "reward.scaling",
+            "reward.shaping", "max_linear_speed", "max_angular_speed")
+PARAMETER_VALUES = st.one_of(NUMBERS, st.text(max_size=20), st.lists(st.floats(), max_size=5),
+                             st.lists(st.integers(), max_size=5), st.booleans(),
+                             st.sampled_from([0.5, 2.0, 6.0, 1e300, 3, 15, 16, 2**63 - 1, -1, "train", "div10"]))
 SIM_INPUTS = st.one_of(
     st.tuples(st.just("plan"), json_texts(PLANS)),
     st.tuples(st.just("cmd_vel"), twists()),
     st.tuples(st.sampled_from(list(SERVICE_ACTIONS)), st.booleans()),
     st.tuples(st.just("reset"), st.none()),
+    st.tuples(st.just("parameter"), st.tuples(st.sampled_from(SIM_LIVE), PARAMETER_VALUES)),
 )
 
 
@@ -128,6 +137,17 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
                 request = service.Request(**({"data": value} if service is SetBool else {}))
                 response = node._on_interaction(kind, request, service.Response())
                 assert isinstance(response.success, bool) and response.message
+            elif kind == "parameter":
+                name, raw = value
+                try:
+                    parameter = Parameter(name, value=raw)
+                except (TypeError, ValueError, OverflowError):  # a value no SetParameters call can carry
+                    return
+                result = node.set_parameters_atomically([parameter])
+                assert isinstance(result.successful, bool) and (result.successful or result.reason)
+                config = node.config  # whatever was set, the config in force is within the bounds
+                assert 0 < config.max_linear_speed <= MAX_LINEAR_SPEED and 0 < config.max_angular_speed <= MAX_ANGULAR_SPEED
+                assert -1 <= config.task_stage < MAX_SUBTASKS and 0 <= config.seed < 2**32
             else:
                 assert node._on_reset(Trigger.Request(), Trigger.Response()).success
 
@@ -139,7 +159,7 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
                 feed(kind, value)
                 new = [SimState.from_json(message.data) for message in states[n_states:]]  # each one parses
                 previous, last[0] = last[0], (new[-1] if new else last[0])  # before any assertion can fail
-                assert len(new) == 1 or kind == "cmd_vel", f"one document per {kind}"
+                assert len(new) == (kind != "parameter") or kind == "cmd_vel", f"one document per {kind}"
                 assert len(new) <= 1 or motion_mode == "continuous", "at most one primitive per Twist"
                 assert [d.step for d in new] == list(range(previous.step + 1, previous.step + 1 + len(new)))
                 assert all(before.episode <= after.episode for before, after in zip([previous, *new], new))
@@ -148,7 +168,9 @@ def test_sim_node_callbacks_are_total(ros_domain: int, motion_mode: str) -> None
                 if kind == "plan":
                     assert new[0].event in ("plan", "plan_error", "reset")
                     if new[0].event == "plan_error":
-                        assert node.session.request is None and new[0].task is None
+                        assert new[0].task is None
+                        # a plan is kept for a later reset only when the task_stage in force is beyond it
+                        assert node.session.request is None or node.session.stage_problem(node.session.stage)
                         assert 0 < len(new[0].error) < MAX_ERROR_LENGTH, "a refusal quotes little of the input"
                 assert node.session.step == last[0].step
 

@@ -13,8 +13,9 @@ from icl_sim_node.core import layout_gen
 from icl_sim_node.core.env import ICLKitchenEnv
 from icl_sim_node.core.layout_check import solving_poses
 from icl_sim_node.core.layout_gen import MAX_SIDE, MIN_SIDE, generate, validate
+from icl_sim_node.core.layout_grid import Layout
 from icl_sim_node.core.layouts import (
-    GEN_HELDOUT_SEEDS, GEN_TRAIN_SEEDS, MAX_GEN_RANGE, MAX_GEN_SEED, Layout, get_layout, parse_layouts,
+    GEN_HELDOUT_SEEDS, GEN_TRAIN_SEEDS, MAX_GEN_RANGE, MAX_GEN_SEED, get_layout, parse_layouts,
 )
 from icl_sim_node.core.objects import ITEM_SURFACES, ITEMS
 from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, WorldState

@@ -32,15 +32,15 @@ def test_a_cycle_is_a_situation_seen_before_in_state_progress_and_model_input() 
 
 
 def test_a_frozen_greedy_policy_that_comes_back_to_a_situation_repeats_its_steps_since_and_never_ends() -> None:
-    """What ``check_cycle_stop`` rests on, on the shipped model in its kitchen (held-out poses):
+    """What ``checks.cycle_stop`` rests on, on the shipped model in its kitchen (held-out poses):
     after a revisit, every step (situation, action, reward) is the one a period earlier."""
     from icl_sim_node.core.episode import StartSampler, TaskEpisode
     from icl_sim_node.core.world import KitchenWorld, WorldConfig
 
     policy = Policy.from_checkpoint(SHIPPED_MODEL)
-    world = KitchenWorld(WorldConfig(layout="kitchen", image_size=policy.config.image_size))
+    world = KitchenWorld(WorldConfig(layout="kitchen", image_size=policy.config.task.image_size))
     episode, rng, cycled = TaskEpisode(world, sampler=StartSampler(world)), np.random.default_rng(7), 0
-    for _ in range(300):  # until an episode has cycled (session 17's model: one of its first 300 held-out starts)
+    for _ in range(300):  # until an episode has cycled (the shipped model cycles from one of its first 300 held-out starts)
         if cycled:
             break
         episode.reset(policy.plan, rng, "heldout")
@@ -89,12 +89,10 @@ def test_views_are_told_apart_by_their_bytes() -> None:
 
 @pytest.mark.slow
 def test_the_guard_lets_the_shipped_model_find_objects_in_a_layout_it_never_saw() -> None:
-    """Greedy, the paper-kitchen model loops in the galley on "find X": over 60 episodes the
-    session-17 model finds 0.37 greedy and 0.82 with the guard (session 16's 0.38 and 1.00,
-    session 15's 0.45 and 0.70, session 14's 0.30 and 0.60, session 12's 0.25 and 0.67, the
-    session-6 model 0.23 and 0.78; when the guard was written, 0.18 and 1.00); 20 episodes here
-    (the session-17 model gives 0.40 and 0.80, session 16's 0.55 and 1.00, session 15's 0.35 and
-    0.65, session 14's 0.25 and 0.55)."""
+    """Greedy, the paper-kitchen model loops in the galley (a layout it never trained in) on
+    "find X"; the loop guard breaks those loops, so it finds objects there far more often (at
+    least 0.3 more of the 20 episodes) and in fewer steps. The shipped model's figures are in
+    docs/learning.md, "Loop guard"."""
     kwargs = {"episodes": 20, "layout": "galley", "stage": 1, "device": "cpu"}
     greedy = evaluate(SHIPPED_MODEL, **kwargs)
     guarded = evaluate(SHIPPED_MODEL, loop_guard=True, **kwargs)
@@ -117,13 +115,13 @@ def test_evaluation_stops_a_cycling_episode_with_the_result_playing_it_out_gives
             for cut in (True, False):
                 steps[cut] = 0
                 counting = _Counting(backend, steps, cut)
-                results[cut] = [play_episode(policy, counting, plan, seed, policy.config.maxtime, stop_at_cycle=cut)
+                results[cut] = [play_episode(policy, counting, plan, seed, policy.config.task.maxtime, stop_at_cycle=cut)
                                 for seed in range(12)]
         finally:
             backend.close()
         assert results[True] == results[False]
         if layout == "galley":
-            assert any(not r.success and r.length == policy.config.maxtime for r in results[True])
+            assert any(not r.success and r.length == policy.config.task.maxtime for r in results[True])
             assert steps[True] < steps[False]
 
 
@@ -132,9 +130,10 @@ class _Counting:
 
     def __init__(self, backend: object, steps: dict, case: bool) -> None:
         self.backend, self.steps, self.case = backend, steps, case
+        self.n_envs, self.feature_dim = backend.n_envs, backend.feature_dim
 
-    def reset(self, *args: object) -> object:
-        return self.backend.reset(*args)
+    def reset(self, *args: object, **options: object) -> object:
+        return self.backend.reset(*args, **options)
 
     def step(self, env: int, action: int) -> object:
         self.steps[self.case] += 1

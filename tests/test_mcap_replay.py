@@ -131,9 +131,12 @@ def test_replay_names_the_topics_a_recording_holds_when_none_is_wanted(tmp_path:
 
 
 @pytest.mark.parametrize(("options", "named"), [
-    (["--rate", "0"], "--rate must be positive, got 0.0"),
-    (["--rate", "nan"], "--rate must be positive, got nan"),
-    (["--wait-for-subscribers", "-1"], "--wait-for-subscribers must be 0 or more seconds, got -1.0"),
+    (["--rate", "0"], "--rate must be between 0.001 and 1000, got 0.0"),
+    (["--rate", "nan"], "--rate must be between 0.001 and 1000, got nan"),
+    (["--rate", "1e-300"], "--rate must be between 0.001 and 1000, got 1e-300"),
+    (["--rate", "inf"], "--rate must be between 0.001 and 1000, got inf"),
+    (["--wait-for-subscribers", "-1"], "--wait-for-subscribers must be 0 to 3600 seconds, got -1.0"),
+    (["--wait-for-subscribers", "1e300"], "--wait-for-subscribers must be 0 to 3600 seconds, got 1e+300"),
     (["--rate", "fast"], "invalid float value: 'fast'"),
 ])
 def test_bad_replay_options_exit_2_naming_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],

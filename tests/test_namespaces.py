@@ -28,8 +28,8 @@ SHIPPED = shipped_checkpoint_path()
 #: Names every rclpy node has outside its namespace (rcl's own).
 INFRASTRUCTURE = {"/rosout", "/parameter_events"}
 #: namespace -> (instruction, sim seed): the shipped policy solves each in a few steps in process
-#: (find the bread from seed 6: 15 steps; find the bowl from seed 1: 7 steps; the test checks it first;
-#: session 17's model does not find the bowl from seed 2 within 40 steps, session 16's did).
+#: (find the bread from seed 6: 15 steps; find the bowl from seed 1: 7 steps; the test checks it first,
+#: so a retrained model that cannot fails here naming the start, and the seeds are chosen again).
 ROBOTS = {"/r1": ("find the bread", 6), "/r2": ("find the bowl", 1)}
 MAX_STEPS = 40
 #: Every document of a run, including the latched one sent before the subscription matched.
@@ -149,7 +149,7 @@ def test_two_robots_in_one_domain_each_follow_their_own_instruction(ros_domain: 
 
     trained = load_checkpoint(SHIPPED).config
     solved = {ns: greedy_rollout(SHIPPED, seed, text, MAX_STEPS) for ns, (text, seed) in ROBOTS.items()}
-    assert all(solved.values()), f"the shipped policy no longer solves every robot's task in process: {solved}"
+    assert all(solved.values()), f"the shipped policy does not solve every robot's task in process (choose other seeds in ROBOTS): {solved}"
     root = {name: collect(ros_client, msg_type, resolved(name)) for name, msg_type in ROOT_TOPICS.items()}
     states = {ns: collect(ros_client, String, resolved(topics.SIM_STATE_TOPIC, ns), DEEP_QOS) for ns in ROBOTS}
     status = {ns: collect(ros_client, String, resolved(topics.POLICY_STATUS_TOPIC, ns), DEEP_QOS) for ns in ROBOTS}
@@ -158,7 +158,7 @@ def test_two_robots_in_one_domain_each_follow_their_own_instruction(ros_domain: 
     with contextlib.ExitStack() as stack:
         for namespace, (_, seed) in ROBOTS.items():
             remap = ["-r", f"__ns:={namespace}"]
-            sim_args = ros_args(seed=seed, layout=trained.layout, image_size=trained.image_size) + remap
+            sim_args = ros_args(seed=seed, layout=trained.task.layout, image_size=trained.task.image_size) + remap
             stack.enter_context(NodeProcess("sim_node", ros_domain, sim_args))
             stack.enter_context(NodeProcess("instruction_node", ros_domain, ["--ros-args", *remap]))
             stack.enter_context(NodeProcess("policy_node", ros_domain, ros_args(max_steps=MAX_STEPS) + remap))

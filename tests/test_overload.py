@@ -1,8 +1,9 @@
 """Overload is explicit, never silent: bursts against the real nodes (multi-process, Fast DDS).
 
-* The sim's service servers queue ``SERVICE_QUEUE_DEPTH`` requests: a burst of 1,000 concurrent
-  ``/gripper`` calls (and 200 ``/sim/reset`` calls) is answered in full; a call that is not
-  answered times out at the client (what every client in this project does) instead of waiting.
+* Every call of a sim service is answered: up to ``service_queue_depth`` requests wait their
+  turn and are carried out, each one beyond them is answered at once as busy (``success=false``,
+  a message starting "busy" that names the service). A call that is not answered times out at
+  the client (what every client in this project does) instead of waiting.
 * The instruction node answers every instruction it takes and reports how many DDS lost: for a
   burst at full speed, answers + reported losses = instructions sent.
 """
@@ -38,7 +39,46 @@ def burst(client, service, make_request, count: int, timeout: float = CALL_TIMEO
     return len(answered), len(timed_out), seconds
 
 
-def test_service_bursts_are_answered_in_full(ros_domain: int, ros_client) -> None:
+def answers(futures: list) -> tuple[int, list[str]]:
+    """(calls carried out, messages of the busy answers) of answered ``futures``."""
+    from icl_sim_node.ros.request_queue import BUSY
+
+    results = [future.result() for future in futures if future.done() and future.result() is not None]
+    busy = [result.message for result in results if not result.success and result.message.startswith(BUSY)]
+    return len(results) - len(busy), busy
+
+
+def flood(client, service, make_request, count: int, timeout: float = CALL_TIMEOUT_S) -> tuple[int, list[str], float]:
+    """``count`` concurrent calls; (carried out, busy messages, seconds), asserting every call was
+    answered within ``timeout``."""
+    futures = [service.call_async(make_request()) for _ in range(count)]
+    start = time.monotonic()
+    client.spin_until(lambda: all(future.done() for future in futures), timeout, f"{count} answers on {service.srv_name}")
+    done, busy = answers(futures)
+    assert done + len(busy) == count
+    return done, busy, time.monotonic() - start
+
+
+def ready_clients(client, *services) -> None:
+    """Wait for each service and for the answer to one call: then the server has matched this
+    client's response reader too (an answer sent before that is lost: docs/ros.md, "Discovery race")."""
+    for service in services:
+        assert service.wait_for_service(timeout_sec=60.0), f"{service.srv_name} not available"
+        request = service.srv_type.Request()
+        client.spin_until(lambda: _answered(client, service, request), 30.0, f"a first answer on {service.srv_name}")
+
+
+def _answered(client, service, request) -> bool:
+    future = service.call_async(request)
+    try:
+        client.spin_until(future.done, 1.0, "an answer")
+    except TimeoutError:
+        service.remove_pending_request(future)
+        return False
+    return True
+
+
+def test_service_bursts_beyond_the_queue_are_each_answered_busy(ros_domain: int, ros_client) -> None:
     from std_srvs.srv import SetBool, Trigger
 
     from icl_common.ros.nodes import SERVICE_QOS
@@ -46,15 +86,28 @@ def test_service_bursts_are_answered_in_full(ros_domain: int, ros_client) -> Non
 
     gripper = ros_client.node.create_client(SetBool, "/gripper", qos_profile=SERVICE_QOS)
     reset = ros_client.node.create_client(Trigger, "/sim/reset", qos_profile=SERVICE_QOS)
+    with NodeProcess("sim_node", ros_domain, ["--ros-args", "-p", "image_size:=32", "-p", "service_queue_depth:=50"]):
+        ready_clients(ros_client, gripper, reset)
+        for service, make_request in ((gripper, lambda: SetBool.Request(data=True)), (reset, Trigger.Request)):
+            done, busy, seconds = flood(ros_client, service, make_request, 300)
+            print(f"300 concurrent {service.srv_name} calls: {done} carried out, {len(busy)} busy, {seconds:.1f} s")
+            assert done > 50 and busy, "the queue's 50 and what came while they were carried out; the rest busy"
+            assert set(busy) == {f"busy: 50 requests are already waiting on {service.srv_name}; nothing was done, "
+                                 "call again later"}
+
+
+def test_a_flood_twice_the_default_queue_gets_every_answer(ros_domain: int, ros_client) -> None:
+    from std_srvs.srv import SetBool
+
+    from icl_common.ros.nodes import SERVICE_QOS
+    from ros_harness import NodeProcess
+
+    gripper = ros_client.node.create_client(SetBool, "/gripper", qos_profile=SERVICE_QOS)
     with NodeProcess("sim_node", ros_domain, ["--ros-args", "-p", "image_size:=32"]):
-        for service in (gripper, reset):
-            assert service.wait_for_service(timeout_sec=60.0), f"{service.srv_name} not available"
-        answered, timed_out, seconds = burst(ros_client, gripper, lambda: SetBool.Request(data=True), 1000)
-        print(f"1000 concurrent /gripper calls: {answered} answered, {timed_out} timed out, {seconds:.1f} s")
-        assert answered == 1000
-        answered, timed_out, seconds = burst(ros_client, reset, Trigger.Request, 200)
-        print(f"200 concurrent /sim/reset calls: {answered} answered, {timed_out} timed out, {seconds:.1f} s")
-        assert answered == 200
+        ready_clients(ros_client, gripper)
+        done, busy, seconds = flood(ros_client, gripper, lambda: SetBool.Request(data=True), 2000)
+        print(f"2000 concurrent /gripper calls: {done} carried out, {len(busy)} busy, {seconds:.1f} s")
+        assert done >= 1000
 
 
 def test_a_call_nobody_answers_times_out_at_the_client(ros_client) -> None:

@@ -76,10 +76,10 @@ def test_bounds_are_checked_once_from_the_metadata_by_each_config() -> None:
     check_bounds(Bounded())
     with pytest.raises(ValueError, match="max_steps must be >= 1, got 0"):
         PolicyNodeConfig(max_steps=0)
-    with pytest.raises(ValueError, match="task_stage must be >= -1, got -9"):
+    with pytest.raises(ValueError, match=re.escape("task_stage must be in [-1, 15], got -9")):
         SimNodeConfig(task_stage=-9)
     with pytest.raises(ConfigError, match="learning_rate must be > 0, got 0.0"):
-        TrainConfig(learning_rate=0.0)
+        TrainConfig().replace(**{"optimisation.learning_rate": 0.0})
 
 
 @pytest.mark.parametrize("field", ["scaling", "shaping"])
@@ -99,7 +99,7 @@ def test_replaced_changes_nested_fields_by_their_flat_name_and_validates() -> No
         replaced(config, {"reward.scaling": "nope"})
     with pytest.raises(ValueError, match=r"unknown config keys \['colour', 'seed.x'\]"):
         replaced(config, {"colour": 1, "seed.x": 2})
-    with pytest.raises(ConfigError, match=r"unknown config keys \['bonus'\]"):
+    with pytest.raises(ConfigError, match=r"unknown config keys \['reward.bonus'\]"):
         TrainConfig().replace(**{"reward.bonus": 1.0})
 
 
@@ -147,6 +147,12 @@ def test_each_sim_parameter_is_described_with_its_range_and_whether_it_is_read_o
     ("reward.stage_rewards", [0.0], "must hold a reward of at least"),
     ("start_set", "test", "unknown start set 'test'; supported: train, heldout, all"),
     ("max_linear_speed", 0.0, "max_linear_speed must be > 0, got 0.0"),
+    ("max_linear_speed", 1e6, "Parameter max_linear_speed out of range Min: 0.0, Max: 2.0"),
+    ("max_angular_speed", 1.0e300, "Parameter max_angular_speed out of range Min: 0.0, Max: 6.28"),
+    ("task_stage", 17, "Parameter task_stage out of range. Min: -1, Max: 15, value: 17"),
+    ("task_stage", 2**63 - 1, "Parameter task_stage out of range. Min: -1, Max: 15"),
+    ("seed", 2**63 - 1, "Parameter seed out of range. Min: 0, Max: 4294967295"),
+    ("service_queue_depth", 5, "Trying to set a read-only parameter: service_queue_depth."),
 ])
 def test_a_bad_sim_parameter_is_refused_with_the_reason_and_changes_nothing(sim, name: str, value: object,
                                                                              reason: str) -> None:
@@ -158,6 +164,57 @@ def test_a_bad_sim_parameter_is_refused_with_the_reason_and_changes_nothing(sim,
     current = sim.get_parameter(name).value
     assert (list(current) if isinstance(unchanged, tuple) else current) == (
         list(unchanged) if isinstance(unchanged, tuple) else unchanged)
+
+
+@pytest.mark.ros
+def test_a_task_stage_beyond_the_plan_in_force_is_refused_and_a_later_shorter_plan_is_logged(sim) -> None:
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from icl_common.core import topics
+    from icl_instruction_node.core.parser import PAPER_PLAN
+    from icl_sim_node.core.sim_state import SimState
+    from ros_harness import resolved
+
+    errors: list[str] = []
+    logger = sim.get_logger()
+    sim.get_logger = lambda: type("Logger", (), {"error": lambda _, text, **kw: errors.append(text),
+                                                 "info": logger.info, "warning": logger.warning})()
+    states = sim.published[resolved(topics.SIM_STATE_TOPIC)]
+    sim._on_plan(String(data=PAPER_PLAN.to_json()))  # 4 subtasks: task_stage -1..3
+    result = set_parameter(sim, "task_stage", 4)
+    assert not result.successful and sim.config.task_stage == -1
+    assert result.reason.startswith("task_stage 4 is beyond the plan in force (") and "task_stage -1..3" in result.reason
+    assert set_parameter(sim, "task_stage", 3).successful and sim.config.task_stage == 3
+    assert sim._on_reset(Trigger.Request(), Trigger.Response()).success and not errors
+    sim._on_plan(String(data=PAPER_PLAN.stage(0).to_json()))  # a shorter plan comes later
+    assert SimState.from_json(states[-1].data).event == "plan_error"
+    assert errors and "task_stage 3 is beyond the plan in force" in errors[-1]
+    answer = sim._on_reset(Trigger.Request(), Trigger.Response())
+    assert "task error: task_stage 3 is beyond the plan in force" in answer.message
+    assert "/sim/reset: episode" in errors[-1] and "has no task: task_stage 3 is beyond" in errors[-1]
+
+
+@pytest.mark.ros
+def test_one_huge_twist_in_continuous_mode_moves_a_bounded_number_of_steps(ros_domain: int) -> None:
+    from geometry_msgs.msg import Twist
+    from std_srvs.srv import Trigger
+
+    from icl_sim_node.core.twist_motion import MAX_PRIMITIVES_PER_ADVANCE
+    from icl_sim_node.ros.sim_node import SimNode
+    from ros_harness import capture_publishers, node_in_process
+
+    with node_in_process(ros_domain, SimNode, "-p", "image_size:=32", "-p", "motion_mode:=continuous") as node:
+        published = capture_publishers(node)
+        assert not set_parameter(node, "max_angular_speed", 1.0e300).successful
+        twist = Twist()
+        twist.angular.z = twist.linear.x = 1e300
+        node._on_cmd_vel(twist)
+        node._last_tick -= 1e6  # a tick long overdue
+        node._on_control_tick()
+        states = published[node.resolve_topic_name("sim/state")]
+        assert 1 <= len(states) - 1 <= MAX_PRIMITIVES_PER_ADVANCE
+        assert node._on_reset(Trigger.Request(), Trigger.Response()).success
 
 
 @pytest.mark.ros

@@ -30,7 +30,7 @@ def test_act_runs_encoder_then_q_network(policy_path: Path) -> None:
     assert action == int(np.argmax(q_values))
     with torch.no_grad():
         features = torch.from_numpy(policy.encoder.encode(image[None]))
-        tokens = torch.from_numpy(policy.vocabulary.encode("find the bread", policy.config.max_tokens)[None])
+        tokens = torch.from_numpy(policy.vocabulary.encode("find the bread", policy.config.model.max_tokens)[None])
         expected = policy.network(features, tokens)[0, :3]
     np.testing.assert_allclose(q_values, expected.numpy(), rtol=1e-5)
 
@@ -94,12 +94,12 @@ def test_the_shipped_model_follows_the_paper_instruction() -> None:
     from icl_policy_node.training.evaluate import evaluate
 
     policy = Policy.from_checkpoint(SHIPPED)
-    assert (policy.n_actions, policy.config.image_size, policy.checkpoint.stage) == (5, 128, 3)
+    assert (policy.n_actions, policy.config.task.image_size, policy.checkpoint.stage) == (5, 128, 3)
     assert policy.checkpoint.training_state == {}  # shipped without the optimizer and target network
     action, q_values = policy.act(camera_image(size=128), PAPER_PLAN.stage(2))
     assert len(q_values) == 4 and 0 <= action < 4
     report = evaluate(SHIPPED, episodes=5, seed=0, objects=("bread",))
-    assert report.success_rate >= 0.6  # measured 1.00 over 100 held-out episodes (seed 0; session 16's model 0.88)
+    assert report.success_rate >= 0.6  # the shipped model: 1.00 over 100 held-out bread episodes (seed 0)
 
 
 def test_the_shipped_plan_renders_the_stage_texts_it_was_trained_on() -> None:
@@ -109,5 +109,5 @@ def test_the_shipped_plan_renders_the_stage_texts_it_was_trained_on() -> None:
     for name in ("bowl", "bread", "vase"):
         stages = policy.plan.retarget(name).stages
         assert stages == tuple(text.replace("bread", name) for text in stored)
-        tokens = [policy.vocabulary.encode(text, policy.config.max_tokens) for text in stages]
+        tokens = [policy.vocabulary.encode(text, policy.config.model.max_tokens) for text in stages]
         assert all(policy.vocabulary.UNK_ID not in ids for ids in tokens)

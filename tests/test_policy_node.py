@@ -212,7 +212,7 @@ def test_the_policys_short_path_gives_the_full_networks_q_values() -> None:
     encoder = build_encoder(policy.checkpoint.encoder_name, policy.checkpoint.encoder_state)
     frames = np.random.default_rng(1).integers(0, 256, (6, 128, 128, 3), dtype=np.uint8)
     for plan in (PAPER_PLAN, PAPER_PLAN.stage(0), PAPER_PLAN.stage(1)):
-        tokens = torch.from_numpy(np.asarray(policy.vocabulary.encode(plan.model_text, policy.config.max_tokens))[None])
+        tokens = torch.from_numpy(np.asarray(policy.vocabulary.encode(plan.model_text, policy.config.model.max_tokens))[None])
         for frame in frames:
             action, q_values = policy.act(frame, plan)
             with torch.no_grad():

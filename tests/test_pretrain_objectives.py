@@ -97,15 +97,14 @@ def test_each_pretraining_frame_is_drawn_once_for_its_image_and_its_labels(monke
 
 
 def test_a_training_run_pretrains_with_its_objective() -> None:
-    config = TrainConfig(layout="tiny", image_size=32, pretrain_frames=24, pretrain_epochs=1,
-                         pretrain_objective="contrastive")
+    config = TrainConfig().replace(**{"task.layout": "tiny", "task.image_size": 32, "encoder.pretrain_frames": 24, "encoder.pretrain_epochs": 1, "encoder.pretrain_objective": "contrastive"})
     encoder, result = prepare_encoder(config)
     assert result is not None and result.objective == "contrastive" and encoder.feature_dim == SimCNN.feature_dim
-    assert TrainConfig().pretrain_objective == "labels"
+    assert TrainConfig().encoder.pretrain_objective == "labels"
 
 
-@pytest.mark.parametrize("make", [lambda: TrainConfig(pretrain_objective="bogus"),
-                                  lambda: TrainConfig().replace(pretrain_objective="bogus"),
+@pytest.mark.parametrize("make", [lambda: TrainConfig().replace(**{"encoder.pretrain_objective": "bogus"}),
+                                  lambda: TrainConfig().replace(**{"encoder.pretrain_objective": "bogus"}),
                                   lambda: pretrain_sim_encoder("tiny", 32, 8, 1, objective="bogus")])
 def test_an_unknown_objective_is_a_config_error_naming_the_choices(make) -> None:
     with pytest.raises(ConfigError, match=f"pretrain_objective 'bogus'; supported: {', '.join(PRETRAIN_OBJECTIVES)}"):

@@ -19,9 +19,11 @@ from icl_bringup.ros.mcap_io import (DEFINITION_SEPARATOR, RecordingWriter, Writ
 pytestmark = pytest.mark.ros
 
 TURNS = 5
-SIM_TOPICS = {"/camera/image_raw": "sensor_msgs/msg/Image", "/odom": "nav_msgs/msg/Odometry",
-              "/sim/state": "std_msgs/msg/String", "/cmd_vel": "geometry_msgs/msg/Twist",
-              "/instruction/stages": "std_msgs/msg/String"}
+#: What a default recording of the sim holds (the DESIGN.md topics the sim, the test and the
+#: instruction publish, and the camera model beside the image).
+SIM_TOPICS = {"/camera/image_raw": "sensor_msgs/msg/Image", "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
+              "/odom": "nav_msgs/msg/Odometry", "/sim/state": "std_msgs/msg/String",
+              "/cmd_vel": "geometry_msgs/msg/Twist", "/instruction/stages": "std_msgs/msg/String"}
 
 
 def test_schema_text_is_the_definition_with_its_dependencies() -> None:
@@ -84,11 +86,22 @@ def test_recorder_refuses_a_symlink_planted_between_its_check_and_the_open(
     assert exited.value.code == 2 and f"output file {output} exists" in capsys.readouterr().err
 
 
+def test_a_default_recording_holds_the_camera_model_beside_the_image(tmp_path: Path) -> None:
+    from icl_bringup.ros.recorder import DEFAULT_TOPICS, parse_args
+
+    assert {"camera/image_raw", "camera/camera_info"} <= set(DEFAULT_TOPICS)
+    assert parse_args(["-o", str(tmp_path / "run.mcap")]).topics == []  # no topic named: DEFAULT_TOPICS
+
+
 @pytest.mark.parametrize(("options", "named"), [
     (["-o", "{tmp}/no/such/folder/run.mcap"], "output folder {tmp}/no/such/folder does not exist"),
     (["-o", "{tmp}/run.mcap", "--chunk-size", "0"], "--chunk-size must be positive, got 0"),
     (["-o", "{tmp}/run.mcap", "--flush-interval", "-1"], "--flush-interval must be positive, got -1.0"),
     (["-o", "{tmp}/run.mcap", "--discovery-period", "nan"], "--discovery-period must be positive, got nan"),
+    (["-o", "{tmp}/run.mcap", "--flush-interval", "inf"], "--flush-interval must be at most 3600 seconds, got inf"),
+    (["-o", "{tmp}/run.mcap", "--flush-interval", "1e300"], "--flush-interval must be at most 3600 seconds, got 1e+300"),
+    (["-o", "{tmp}/run.mcap", "--discovery-period", "1e300"], "--discovery-period must be at most 3600 seconds, got 1e+300"),
+    (["-o", "{tmp}/run.mcap", "--chunk-size", str(2**40)], f"--chunk-size must be at most 33554432 bytes, got {2**40}"),
     (["-o", "{tmp}/run.mcap", "--compression", "gzip"], "invalid choice: 'gzip'"),
     (["-o", "{tmp}/run.mcap", "--chunk-size", "big"], "invalid int value: 'big'"),
     ([], "one of the arguments -o/--output --bag is required"),
@@ -187,13 +200,16 @@ def test_recorded_session_reads_back_with_the_mcap_ros2_decoder(ros_domain: int,
         assert [record.name for record in reader.iter_metadata()] == ["rosbag2"]
         decoded = list(reader.iter_decoded_messages(log_time_order=False))
     counts = {topic: sum(1 for _, c, _, _ in decoded if c.topic == topic) for topic in SIM_TOPICS if topic != "/sim/state"}
-    assert counts == {"/camera/image_raw": TURNS + 1, "/odom": TURNS + 1, "/cmd_vel": TURNS, "/instruction/stages": 1}
+    assert counts == {"/camera/image_raw": TURNS + 1, "/camera/camera_info": TURNS + 1, "/odom": TURNS + 1,
+                      "/cmd_vel": TURNS, "/instruction/stages": 1}
     _check_states([json.loads(m.data) for _, c, _, m in decoded if c.topic == "/sim/state"])
     log_times = [message.log_time for _, _, message, _ in decoded]
     assert log_times == sorted(log_times)
     by_topic = {c.topic: m for _, c, _, m in decoded}
     assert (by_topic["/camera/image_raw"].width, by_topic["/camera/image_raw"].encoding) == (32, "rgb8")
     assert by_topic["/cmd_vel"].angular.z == 1.0 and by_topic["/odom"].child_frame_id == "base_link"
+    assert (by_topic["/camera/camera_info"].width, by_topic["/camera/camera_info"].header.frame_id) == \
+        (32, by_topic["/camera/image_raw"].header.frame_id)
 
 
 def test_a_sigkilled_recording_keeps_every_closed_chunk(ros_domain: int, ros_client, tmp_path: Path) -> None:
@@ -218,7 +234,7 @@ def test_a_sigkilled_recording_keeps_every_closed_chunk(ros_domain: int, ros_cli
                     decoded.setdefault(channel.topic, []).append(decode(record.data))
         except McapError:
             pass  # the reader reached the unfinished end of the file
-    assert set(decoded) == set(SIM_TOPICS) | {"/camera/camera_info"}, \
+    assert set(decoded) == set(SIM_TOPICS), \
         "--all records every topic but /rosout and /parameter_events"
     _check_states([json.loads(m.data) for m in decoded["/sim/state"]])
     assert len(decoded["/camera/image_raw"]) == TURNS + 1

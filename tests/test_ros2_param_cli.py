@@ -35,6 +35,12 @@ def test_ros2_param_describes_refuses_and_sets_the_sim_parameters(ros_domain: in
         assert "Setting parameter failed: Trying to set a read-only parameter: image_size." in refused.stderr
         out_of_range = ros2_param(ros_domain, "set", "task_stage", "-9")
         assert "Setting parameter failed: Parameter task_stage out of range. Min: -1" in out_of_range.stderr
+        beyond_every_plan = ros2_param(ros_domain, "set", "task_stage", "17")
+        assert ("Setting parameter failed: Parameter task_stage out of range. Min: -1, Max: 15, value: 17"
+                in beyond_every_plan.stderr)
+        too_fast = ros2_param(ros_domain, "set", "max_angular_speed", "1.0e+300")
+        assert ("Setting parameter failed: Parameter max_angular_speed out of range Min: 0.0, Max: 6.283185307179586"
+                in too_fast.stderr)
         bad_choice = ros2_param(ros_domain, "set", "reward.scaling", "nope")
         assert "Setting parameter failed: unknown reward scaling 'nope'" in bad_choice.stderr
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -13,7 +14,8 @@ from icl_sim_node.core.rewards import RewardConfig
 from icl_sim_node.core.sim_config import SimNodeConfig
 from icl_sim_node.core.sim_session import SimSession
 from icl_sim_node.core.sim_state import SimState
-from icl_sim_node.core.twist_motion import TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
+from icl_sim_node.core.twist_motion import (MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED, MAX_PRIMITIVES_PER_ADVANCE, TwistIntegrator,
+                                            check_twist, discrete_primitive, planar_pose, yaw_quaternion)
 from icl_sim_node.core.world import Action, KitchenWorld, WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,6 +66,60 @@ def test_integrator_stops_on_a_stale_or_zero_command() -> None:
     assert integrator.distance == 0.0
     integrator.command(0.0, 0.0, now_s=1.0)
     assert integrator.advance(1.0, now_s=1.0) == []
+
+
+@pytest.mark.timeout(20)
+@pytest.mark.parametrize(("linear_x", "angular_z", "dt_s"), [
+    (1e300, 1e300, 0.05), (1e6, 0.0, 0.05), (0.0, -1e300, 1e300), (1.0, 1.0, math.inf), (1.0, 0.0, math.nan),
+    (math.nan, math.inf, 0.05),
+])
+def test_the_integrator_does_bounded_work_per_tick_whatever_it_is_sent(linear_x: float, angular_z: float,
+                                                                       dt_s: float) -> None:
+    integrator = TwistIntegrator(cell_size=0.25, command_timeout_s=0.5)
+    integrator.command(linear_x, angular_z, now_s=0.0)
+    for tick in range(1, 101):
+        emitted = integrator.advance(dt_s, now_s=tick * 0.004)
+        assert len(emitted) <= MAX_PRIMITIVES_PER_ADVANCE
+        assert 0.0 <= integrator.distance < 0.25 and abs(integrator.angle) < math.pi / 2
+
+
+def test_the_integrator_clips_to_the_largest_speeds_and_a_late_tick_does_not_catch_up() -> None:
+    integrator = TwistIntegrator(cell_size=0.25, command_timeout_s=10.0)
+    integrator.command(1e300, 0.0, now_s=0.0)
+    assert integrator.advance(0.125, now_s=0.125) == [Action.FORWARD]  # 2 m/s for 1/8 s: one cell
+    assert integrator.advance(100.0, now_s=5.0) == [Action.FORWARD] * 4  # 0.5 s of the 100 s gap: four
+    integrator.command(0.0, -1e300, now_s=5.0)
+    assert integrator.advance(0.25, now_s=5.25) == [Action.RIGHT]  # 2π rad/s for 1/4 s: a quarter turn
+    assert MAX_PRIMITIVES_PER_ADVANCE == 6 and (MAX_LINEAR_SPEED, MAX_ANGULAR_SPEED) == (2.0, 2 * math.pi)
+
+
+@pytest.mark.parametrize(("changes", "named"), [
+    ({"max_angular_speed": 1e300}, "max_angular_speed must be <= 6.28319, got 1e+300"),
+    ({"max_angular_speed": math.inf}, "max_angular_speed must be <= 6.28319"),
+    ({"max_angular_speed": math.nan}, "max_angular_speed must be > 0"),
+    ({"max_linear_speed": 1e6}, "max_linear_speed must be <= 2, got 1000000.0"),
+    ({"max_linear_speed": -1.0}, "max_linear_speed must be > 0"),
+    ({"control_rate_hz": 1e9}, "control_rate_hz must be <= 1000"),
+    ({"command_timeout_s": 1e300}, "command_timeout_s must be <= 60"),
+    ({"task_stage": 16}, "task_stage must be in [-1, 15], got 16"),
+    ({"task_stage": 2**63 - 1}, "task_stage must be in [-1, 15]"),
+    ({"seed": 2**63 - 1}, "seed must be in [0, 4.29497e+09]"),
+    ({"service_queue_depth": 0}, "service_queue_depth must be in [1, 10000], got 0"),
+])
+def test_every_sim_number_is_bounded_to_what_the_sim_can_do(changes: dict, named: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(named)):
+        SimNodeConfig(**changes)
+    assert SimNodeConfig(max_linear_speed=MAX_LINEAR_SPEED, max_angular_speed=MAX_ANGULAR_SPEED, task_stage=15)
+
+
+def test_every_live_sim_number_has_an_upper_bound() -> None:
+    from icl_common.core.parameters import config_parameters
+
+    live_numbers = [p for p in config_parameters(SimNodeConfig()) if not p.info.read_only
+                    and isinstance(p.value, (int, float)) and not isinstance(p.value, bool)]
+    assert {p.name for p in live_numbers} == {"seed", "task_stage", "reward.step_penalty", "max_linear_speed",
+                                              "max_angular_speed"}
+    assert all(p.info.high is not None and (p.info.low is not None or p.info.above is not None) for p in live_numbers)
 
 
 def test_planar_pose_and_quaternion() -> None:
@@ -131,9 +187,24 @@ def test_plans_that_cannot_run_here_are_error_documents_not_crashes() -> None:
         assert garbage.event == "plan_error" and "JSON" in garbage.error
         bad_stage = session.set_plan(_find_plan("bowl"))
         assert bad_stage.event == "reset" and bad_stage.task is not None, "a plan before any move restarts the episode"
-        assert "stage 3 out of range" in session.reset(stage=3).error
+        assert "task_stage 3 is beyond the plan in force" in session.reset(stage=3).error
         kept = session.reset(stage=0).task
         assert kept is not None and kept.plan == Plan.from_json(_find_plan("bowl")), "the plan is kept for a later reset"
+
+
+def test_a_task_stage_beyond_the_plan_in_force_is_named_not_silently_dropped(session: SimSession) -> None:
+    from icl_instruction_node.core.parser import PAPER_PLAN
+
+    assert session.stage_problem(7) is None, "no plan yet: any stage in the range may come"
+    session.set_plan(PAPER_PLAN.to_json())
+    assert session.stage_problem(3) is None and session.stage_problem(-1) is None
+    problem = session.stage_problem(4)
+    assert problem is not None and problem.startswith("task_stage 4 is beyond the plan in force (")
+    assert "has 4 subtasks: task_stage -1..3" in problem
+    document = session.reset(stage=4)
+    assert document.task is None and document.error.startswith(problem)
+    assert "no task is verified until task_stage or the plan changes" in document.error
+    assert session.set_plan(_find_plan("bread")).event == "plan_error", "a shorter plan than the stage in force"
 
 
 def test_gripper_answers_why_nothing_happened(session: SimSession) -> None:

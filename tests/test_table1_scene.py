@@ -17,7 +17,8 @@ import pytest
 from icl_instruction_node.core.catalogue import (
     ALL_OBJECTS, PAPER_PICKABLE, PAPER_RECEPTACLES, TABLE1_PICKABLE, TABLE1_RECEPTACLES,
 )
-from icl_sim_node.core.layouts import HEADING_STEPS, KITCHEN_LAYOUTS, LAYOUTS, Layout, get_layout
+from icl_sim_node.core.layout_grid import HEADING_STEPS, Layout
+from icl_sim_node.core.layouts import KITCHEN_LAYOUTS, LAYOUTS, get_layout
 from icl_sim_node.core.objects import (
     COLOURS, FRONTED, FURNITURE, ITEM_RECEPTACLES, SEG_IDS, furniture_parts, furniture_state_parts, item_state_parts,
     place_offset, state_tags,

@@ -10,10 +10,11 @@ from typing import Any, Iterator
 import pytest
 
 from icl_instruction_node.core.parser import PAPER_PLAN, parse_instruction
-from icl_policy_node.training import experiments, stats
-from icl_policy_node.training.suite_runner import (LocalExecutor, RunSpec, EvalSpec, SuiteError, execute,
+from icl_policy_node.experiments import cli as experiments
+from icl_policy_node.training import stats
+from icl_policy_node.experiments.runner import (LocalExecutor, RunSpec, EvalSpec, SuiteError, execute,
                                                    suite_folder)
-from icl_policy_node.training.suites import BUDGETS, PARAPHRASES, SUITES, base_config, check_request
+from icl_policy_node.experiments.suites import BUDGETS, PARAPHRASES, SUITES, base_config, check_request
 
 
 @pytest.mark.parametrize(("argv", "message"), [
@@ -48,15 +49,15 @@ def test_every_suite_defines_valid_runs_at_every_budget() -> None:
             assert len(set(names)) == len(names), suite.name
             for spec in plan.specs:
                 if spec.kind == "icl":
-                    parse_instruction(base.replace(**spec.changes).instruction)
+                    parse_instruction(base.replace(**spec.changes).task.instruction)
                 assert spec.depends_on in (None, *names)
 
 
 def test_budgets_are_what_they_claim() -> None:
-    assert base_config(SUITES["stages"], BUDGETS["standard"]).stage_episodes == 3_000
-    assert base_config(SUITES["stages"], BUDGETS["paper"]).stage_episodes == 12_000
+    assert base_config(SUITES["stages"], BUDGETS["standard"]).curriculum.stage_episodes == 3_000
+    assert base_config(SUITES["stages"], BUDGETS["paper"]).curriculum.stage_episodes == 12_000
     assert BUDGETS["standard"].eval_episodes >= 200 and BUDGETS["paper"].eval_episodes >= 200
-    assert base_config(SUITES["stages"], BUDGETS["quick"]).layout == "tiny"
+    assert base_config(SUITES["stages"], BUDGETS["quick"]).task.layout == "tiny"
 
 
 def test_sensitivity_varies_one_thing_per_panel_and_shares_the_base_run() -> None:
@@ -71,10 +72,10 @@ def test_sensitivity_varies_one_thing_per_panel_and_shares_the_base_run() -> Non
     assert len(plan.specs) == 7
     for spec in plan.specs:
         config = base.replace(**spec.changes)
-        assert config.epsilon_start == base.epsilon_start  # stage 1 is the same in every variant
-        changed = {k for k, v in config.to_dict().items() if v != base.to_dict()[k]}
+        assert config.exploration.epsilon_start == base.exploration.epsilon_start  # stage 1 is the same in every variant
+        changed = {k for k, v in config.fields().items() if v != base.fields()[k]}
         assert len(changed) <= 1, (spec.name, changed)
-    epsilon = {spec.name: base.replace(**spec.changes).epsilon_restart for spec in plan.specs}
+    epsilon = {spec.name: base.replace(**spec.changes).exploration.epsilon_restart for spec in plan.specs}
     assert epsilon["epsilon-0.9"] == 0.9 and epsilon["epsilon-0.75"] == 0.75
 
 
@@ -84,9 +85,9 @@ def test_baseline_compares_stages_2_3_and_4_on_the_episodes_icl_played() -> None
     assert sorted(scratch) == ["scratch-stage2", "scratch-stage3", "scratch-stage4"]
     totals = {"stages": [{"episodes": 700}, {"episodes": 1_001}, {"episodes": 3_000}, {"episodes": 400}]}
     # no curriculum over k stages plays stage_episodes * k episodes: 1701 -> 851 per stage (1702)
-    assert scratch["scratch-stage2"].derive(totals) == {"stage_episodes": 851}
-    assert scratch["scratch-stage4"].derive(totals) == {"stage_episodes": 1_276}
-    assert scratch["scratch-stage3"].changes == {"instruction": PAPER_PLAN.stages[2], "curriculum": False}
+    assert scratch["scratch-stage2"].derive(totals) == {"curriculum.stage_episodes": 851}
+    assert scratch["scratch-stage4"].derive(totals) == {"curriculum.stage_episodes": 1_276}
+    assert scratch["scratch-stage3"].changes == {"task.instruction": PAPER_PLAN.stages[2], "curriculum.enabled": False}
 
 
 def test_the_paraphrases_are_unseen_texts_of_the_trained_plan() -> None:
@@ -182,7 +183,7 @@ def test_check_request_accepts_a_good_request() -> None:
 
 
 def test_the_code_version_is_a_stable_stamp_of_the_sources() -> None:
-    from icl_policy_node.training.suite_runner import code_version
+    from icl_policy_node.experiments.runner import code_version
 
     version = code_version()
     assert len(version) == 12 and int(version, 16) >= 0

@@ -23,11 +23,9 @@ from policy_fixtures import tiny_config
 #: Four-subtask instructions over two objects and receptacles; bread:fridge is the pair held out.
 PAIRS = (("bread", "fridge"), ("bread", "table"), ("vase", "fridge"), ("vase", "table"))
 #: The tiny run's (object initial, length, success) per episode with learning off (learning_starts
-#: beyond the run), recorded with the trainer before layouts and instruction sets were added (and
-#: without the guide and the failed starts, whose draws per training episode are part of the
-#: stream). Re-recorded in session 12 from the 21st episode on, the first after a greedy check:
-#: greedy steps stopped drawing from the stream (``epsilon_greedy`` at epsilon 0); the first 20
-#: are as recorded.
+#: beyond the run), without the guide and the failed starts (whose draws per training episode are
+#: part of the stream): one layout and one instruction draw the same episodes as the plain run.
+#: Greedy steps draw nothing from the stream (``epsilon_greedy`` at epsilon 0).
 UNCHANGED_EPISODES = ("v3s b5s b3s v9s v5s v4s b3s b15s v5s b4s v25. v25. v25. b3s v4s v25. v25. v2s v12s b2s v1. "
                       "b1. b4s v2s b13s b5s v13. v25. b1. b25. v9. v7. v6. v2. b2s b1. b25. b25. b19. v4s ")
 
@@ -42,9 +40,7 @@ def instruction_file(folder: Path, texts: list[str]) -> str:
 def generalist_config(folder: Path, encoder_file: Path, **changes: object) -> TrainConfig:
     """Two generated kitchens, four template instructions, one pair held out; short stages."""
     texts = [template_plan(*pair).text for pair in PAIRS]
-    return tiny_config(folder, encoder_file, layouts="gen:0-1", instructions=instruction_file(folder, texts),
-                       heldout_pairs="bread:fridge", stage_episodes=8, min_stage_episodes=0, n_envs=2,
-                       learning_starts=32, batch_size=16, final_eval_episodes=0, **changes)
+    return tiny_config(folder, encoder_file, **changes, **{"task.layouts": "gen:0-1", "task.instructions": instruction_file(folder, texts), "task.heldout_pairs": "bread:fridge", "curriculum.stage_episodes": 8, "curriculum.min_stage_episodes": 0, "run.n_envs": 2, "optimisation.learning_starts": 32, "optimisation.batch_size": 16, "run.final_eval_episodes": 0})
 
 
 @pytest.mark.slow
@@ -69,13 +65,13 @@ def test_episodes_sample_layouts_and_instructions_but_never_a_heldout_pair(
     assert len(last) >= 2 and template_plan("bread", "fridge").text not in last
     assert not [text for text, _ in resets if text.startswith("find the bread, take it, go to the fridge")]
     saved = json.loads((result.run_dir / "config.json").read_text())
-    assert saved["heldout_pairs"] == "bread:fridge" and saved["layout"] == "gen:0" and saved["objects"] == []
+    assert saved["task"]["heldout_pairs"] == "bread:fridge" and saved["task"]["layout"] == "gen:0" and saved["task"]["objects"] == []
 
 
 def test_templates_resolve_the_default_heldout_pairs_into_the_saved_config(tmp_path: Path) -> None:
-    config, plan = check_config(TrainConfig(layouts="gen:0-3", instructions="templates", runs_dir=str(tmp_path)))
-    assert config.heldout_pairs == ",".join(map(pair_name, DEFAULT_HELDOUT_PAIRS))
-    assert config.layout == "gen:0" and config.objects == () and plan.text == config.instruction
+    config, plan = check_config(TrainConfig().replace(**{"task.layouts": "gen:0-3", "task.instructions": "templates", "run.runs_dir": str(tmp_path)}))
+    assert config.task.heldout_pairs == ",".join(map(pair_name, DEFAULT_HELDOUT_PAIRS))
+    assert config.task.layout == "gen:0" and config.task.objects == () and plan.text == config.task.instruction
     assert training_layouts(config) == ("gen:0", "gen:1", "gen:2", "gen:3")
     trained = {(p.subtasks[0].object, p.subtasks[-1].receptacle) for p in training_plans(plan, config)}
     assert len(trained) == 63 - len(DEFAULT_HELDOUT_PAIRS) and not trained & set(DEFAULT_HELDOUT_PAIRS)
@@ -83,7 +79,7 @@ def test_templates_resolve_the_default_heldout_pairs_into_the_saved_config(tmp_p
 
 
 def test_every_stage_has_a_plan_per_training_instruction(tmp_path: Path) -> None:
-    config, plan = check_config(TrainConfig(instructions="paper", heldout_pairs="vase:fridge", runs_dir=str(tmp_path)))
+    config, plan = check_config(TrainConfig().replace(**{"task.instructions": "paper", "task.heldout_pairs": "vase:fridge", "run.runs_dir": str(tmp_path)}))
     stages = build_stages(plan, config)
     assert [stage.n_actions for stage in stages] == [3, 4, 4, 5]
     assert [stage.objects for stage in stages] == [("bowl", "bread")] * 4
@@ -91,7 +87,7 @@ def test_every_stage_has_a_plan_per_training_instruction(tmp_path: Path) -> None
 
 
 def test_a_backend_builds_each_layout_on_first_use_and_closes_them_all(encoder_file: Path) -> None:
-    config = TrainConfig(layout="tiny", image_size=64, n_envs=2)
+    config = TrainConfig().replace(**{"task.layout": "tiny", "task.image_size": 64, "run.n_envs": 2})
     backend = InProcessBackend.from_config(config, load_encoder("sim", str(encoder_file)))
     plan = parse_instruction("find the bread")
     features, info = backend.reset(0, plan, 1, "gen:0")
@@ -115,55 +111,53 @@ def test_the_sim_encoder_is_pretrained_on_frames_of_every_training_layout(monkey
         return original(layout, image_size, frames, seed)
 
     monkeypatch.setattr(pretrain, "collect_frames", spy)
-    encoder, result = prepare_encoder(TrainConfig(layouts="gen:0-2", image_size=64, pretrain_frames=13,
-                                                  pretrain_epochs=1))
+    encoder, result = prepare_encoder(TrainConfig().replace(**{"task.layouts": "gen:0-2", "task.image_size": 64, "encoder.pretrain_frames": 13, "encoder.pretrain_epochs": 1}))
     assert collected == [("gen:0", 5), ("gen:1", 4), ("gen:2", 4)] and result is not None and result.frames == 13
     assert pretrain.frames_per_layout(("a", "b", "c"), 2) == [("a", 1), ("b", 1)]
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"layouts": "gen:10,gen:1500"}, "gen:1500 is held out"),
-    ({"layouts": "gen:9-3"}, "reversed"),
-    ({"layouts": "gen:0,gen:x"}, "seed 'x' is not allowed"),
-    ({"layouts": "gen:0,nowhere"}, "unknown layout 'nowhere'"),
+    ({"task.layouts": "gen:10,gen:1500"}, "gen:1500 is held out"),
+    ({"task.layouts": "gen:9-3"}, "reversed"),
+    ({"task.layouts": "gen:0,gen:x"}, "seed 'x' is not allowed"),
+    ({"task.layouts": "gen:0,nowhere"}, "unknown layout 'nowhere'"),
 ])
 def test_bad_training_layouts_are_refused(changes: dict, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
-        TrainConfig(**changes)
+        TrainConfig().replace(**changes)
 
 
 def test_bad_instruction_sets_and_heldout_pairs_are_refused(tmp_path: Path) -> None:
     def refused(**changes: object) -> str:
         with pytest.raises(ConfigError) as error:
-            check_config(TrainConfig(runs_dir=str(tmp_path), **changes))
+            check_config(TrainConfig().replace(**changes, **{"run.runs_dir": str(tmp_path)}))
         return str(error.value)
 
     empty = tmp_path / "empty.txt"
     empty.write_text("# nothing\n")
-    assert f"instruction set {str(empty)!r} is empty" in refused(instructions=str(empty))
-    assert "'no-such-set' does not exist" in refused(instructions="no-such-set")
+    assert f"instruction set {str(empty)!r} is empty" in refused(**{"task.instructions": str(empty)})
+    assert "'no-such-set' does not exist" in refused(**{"task.instructions": "no-such-set"})
     two = instruction_file(tmp_path, ["find the bread", "find the bread, take it"])
-    assert "same stages" in refused(instructions=two) and "'find the bread, take it'" in refused(instructions=two)
-    assert "'vase:cabinet' is made by no training instruction" in refused(instructions="templates",
-                                                                          heldout_pairs="vase:cabinet")
-    assert "cannot hold" in refused(instructions="templates", heldout_pairs="apple:coffee machine")
-    assert "malformed pair" in refused(instructions="templates", heldout_pairs="apple")
-    assert "hold out every instruction" in refused(instructions="paper",
-                                                   heldout_pairs="bowl:fridge,bread:fridge,vase:fridge")
+    assert "same stages" in refused(**{"task.instructions": two}) and "'find the bread, take it'" in refused(**{"task.instructions": two})
+    assert "'vase:cabinet' is made by no training instruction" in refused(**{"task.instructions": "templates",
+                                                                             "task.heldout_pairs": "vase:cabinet"})
+    assert "cannot hold" in refused(**{"task.instructions": "templates", "task.heldout_pairs": "apple:coffee machine"})
+    assert "malformed pair" in refused(**{"task.instructions": "templates", "task.heldout_pairs": "apple"})
+    assert "hold out every instruction" in refused(**{"task.instructions": "paper",
+                                                      "task.heldout_pairs": "bowl:fridge,bread:fridge,vase:fridge"})
 
 
 def test_the_cli_refuses_a_bad_layout_range_with_exit_status_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert train_cli.main(["--layouts", "gen:9-3", "--instructions", "templates", "--no-progress"]) == 2
     error = capsys.readouterr().err
-    assert error.startswith("icl train: layouts: layout range 'gen:9-3' is reversed")
-    assert train_cli.main(["--set", "heldout_pairs=apple:nowhere", "--instructions", "templates"]) == 2
+    assert error.startswith("icl train: task.layouts: layout range 'gen:9-3' is reversed")
+    assert train_cli.main(["--set", "task.heldout_pairs=apple:nowhere", "--instructions", "templates"]) == 2
     assert "unknown receptacle 'nowhere'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
 def test_a_single_layout_run_samples_as_it_did_before(tmp_path: Path, encoder_file: Path) -> None:
-    result = start_run(tiny_config(tmp_path, encoder_file, learning_starts=10**6, final_eval_episodes=0,
-                                   guide_fraction=0.0, failed_start_fraction=0.0),
+    result = start_run(tiny_config(tmp_path, encoder_file, **{"optimisation.learning_starts": 10**6, "run.final_eval_episodes": 0, "exploration.guide_fraction": 0.0, "exploration.failed_start_fraction": 0.0}),
                        show_progress=False, run_dir=tmp_path / "run")
     rows = read_metrics(result.run_dir / "metrics.csv")
     episodes = "".join(f"{row['object'][0]}{row['length']:.0f}{'s' if row['success'] else '.'} " for row in rows)

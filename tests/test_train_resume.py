@@ -28,7 +28,7 @@ def kill_after(episodes: int):
 
 @pytest.mark.parametrize("guide_fraction", [0.0, 0.5])  # 0.5: the resumed stage 2 reloads its guide
 def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path, guide_fraction: float) -> None:
-    config = tiny_config(tmp_path, encoder_file, checkpoint_every=10, guide_fraction=guide_fraction)
+    config = tiny_config(tmp_path, encoder_file, **{"run.checkpoint_every": 10, "exploration.guide_fraction": guide_fraction})
     with pytest.raises(Killed):
         start_run(config, progress_callback=kill_after(12), show_progress=False)
     (run_dir,) = tmp_path.iterdir()
@@ -51,7 +51,7 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file:
 
 def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    config = tiny_config(tmp_path, encoder_file, instruction="find the bread", stage_episodes=20)
+    config = tiny_config(tmp_path, encoder_file, **{"task.instruction": "find the bread", "curriculum.stage_episodes": 20})
     result = start_run(config, show_progress=False)
     with pytest.raises(ResumeError, match="seed: run has 3, asked 4"):
         resume_run(result.run_dir, {"seed": 4}, show_progress=False)
@@ -67,7 +67,7 @@ def test_resume_may_change_the_device_and_loads_with_map_location(tmp_path: Path
 
     from icl_policy_node.training import training_run
 
-    config = tiny_config(tmp_path, encoder_file, checkpoint_every=10, device="auto")
+    config = tiny_config(tmp_path, encoder_file, **{"run.checkpoint_every": 10, "run.device": "auto"})
     with pytest.raises(Killed):
         start_run(config, progress_callback=kill_after(12), show_progress=False)
     (run_dir,) = tmp_path.iterdir()
@@ -79,7 +79,50 @@ def test_resume_may_change_the_device_and_loads_with_map_location(tmp_path: Path
         return real_load(path, map_location=map_location)
 
     monkeypatch.setattr(training_run, "load_checkpoint", spy)
-    result = resume_run(run_dir, {"device": "cpu"}, show_progress=False)  # another device setting: allowed
+    result = resume_run(run_dir, {"run.device": "cpu"}, show_progress=False)  # another device setting: allowed
     assert locations == [torch.device("cpu")]
     assert [s["stage"] for s in result.stages] == [1, 2]
     assert all(value.device.type == "cpu" for value in load_checkpoint(result.model_path).model_state.values())
+
+
+def test_ctrl_c_saves_a_checkpoint_says_how_to_resume_and_exits_130(tmp_path: Path, encoder_file: Path) -> None:
+    """``icl train`` as a user runs it: SIGINT in the middle of a stage leaves ``latest.pt`` at the
+    interrupt (not the last periodic save), one line naming the resume command, exit 130, and a run
+    that resumes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = [sys.executable, "-c", "import sys; from icl_policy_node.training.train_cli import main; sys.exit(main())",
+            "--instruction", "find the bread", "--layout", "tiny", "--image-size", "64", "--objects", "bread",
+            "--encoder-weights", str(encoder_file), "--stage-episodes", "100000", "--runs-dir", str(tmp_path),
+            "--no-progress", "--set", "run.n_envs=2", "--set", "run.checkpoint_every=100000", "--set",
+            "optimisation.learning_starts=8", "--set", "optimisation.batch_size=8", "--set", "task.maxtime=10"]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            rows = list(tmp_path.glob("*/metrics.csv"))
+            if rows and rows[0].stat().st_size > 2000:  # some episodes are on disk: training is under way
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("training did not start within 240 s")
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    (run_dir,) = tmp_path.iterdir()
+    assert process.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    assert f"resume with: icl train --resume {run_dir}" in err
+    saved = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    import json
+
+    episodes = json.loads(saved.training_state["progress"])["episodes"]
+    assert episodes > 0 and episodes >= len(read_metrics(run_dir / "metrics.csv")) - 2  # saved at the interrupt

@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 def trainer_args(run_dir: Path, **parameters: object) -> list[str]:
     """ROS args of a seconds-long training run into ``run_dir``."""
-    return ros_args(run_dir=run_dir, **{**TINY_TRAINING, "objects": ["bread"], **parameters})
+    return ros_args(run_dir=run_dir, **{**TINY_TRAINING, "task.objects": ["bread"], **parameters})
 
 
 def progress_of(messages: list) -> list[dict]:

@@ -27,3 +27,4 @@
     stages_topic: instruction/stages
     gripper_service: gripper
     reset_service: sim/reset
+    service_queue_depth: 1000

@@ -10,7 +10,7 @@ from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 
 def test_the_shipped_checkpoint_is_installed_and_acts() -> None:
     policy = Policy.from_checkpoint(shipped_checkpoint_path(), device="cpu")
-    size = policy.config.image_size
+    size = policy.config.task.image_size
     action, q_values = policy.act(np.zeros((size, size, 3), np.uint8), parse_instruction("find the bread"))
     assert 0 <= action < len(q_values) and np.isfinite(q_values).all()
 

@@ -23,7 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("icl_bringup.ros.mcap_replay:main", "republish an MCAP recording with its timing"),
     "demo": ("icl_bringup.ros.graph_demo:main", "run the whole graph on the paper's example instruction"),
     "oracle-demo": ("icl_bringup.core.oracle_demo:main", "run the oracle through the paper's example in every layout (no ROS)"),
-    "experiments": ("icl_policy_node.training.experiments:main", "run the paper's experiment suites (seeds, budgets, Ray) and write docs/results.md"),
+    "experiments": ("icl_policy_node.experiments.cli:main", "run the paper's experiment suites (seeds, budgets, Ray) and write docs/results.md"),
     "bench": ("icl_bringup.core.bench:main", "run a benchmark from bench/ and write its JSON"),
 }
 

@@ -316,14 +316,14 @@ def run_demo(args: argparse.Namespace) -> int:
     recording = out / "run.mcap"
     recording.unlink(missing_ok=True)
     trained = load_checkpoint(args.checkpoint).config  # the sim must render what the policy was trained on
-    layout = args.layout or trained.layout
-    loop_guard = trained.check_loop_guard if args.loop_guard is None else args.loop_guard
+    layout = args.layout or trained.task.layout
+    loop_guard = trained.checks.loop_guard if args.loop_guard is None else args.loop_guard
     print(f"ROS domain {args.domain_id}; node logs in {out / 'logs'}")
     print(f"checkpoint {args.checkpoint}; layout {layout}; loop guard {'on' if loop_guard else 'off'}")
     with NodeProcesses(args.domain_id, out / "logs") as processes:
         processes.start("record", ["-o", str(recording)])
         processes.start("sim_node", ["--ros-args", "-p", f"seed:={args.seed}", "-p", f"layout:={layout}",
-                                     "-p", f"image_size:={trained.image_size}"])
+                                     "-p", f"image_size:={trained.task.image_size}"])
         processes.start("instruction_node")
         processes.start("policy_node", ["--ros-args", "-p", f"checkpoint:={args.checkpoint}",
                                         "-p", f"max_steps:={args.max_steps}",

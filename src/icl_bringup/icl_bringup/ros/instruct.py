@@ -2,7 +2,9 @@
 
 Waits (spinning, no sleeps) until an instruction node is matched on ``/instruction`` and on its
 two reply topics, publishes once, then waits for the plan whose ``text`` is this instruction or
-the error about it. ``--namespace /r1`` talks to the graph of a robot started in that namespace
+the error about it. Matched means that this publisher has matched every subscription of
+``/instruction`` the graph shows, among them one of the node that publishes the plans: another
+subscriber (a recorder) matched first is not enough, or the instruction could go to it alone. ``--namespace /r1`` talks to the graph of a robot started in that namespace
 (``--ros-args -r __ns:=/r1``): relative topic names resolve under it, as the nodes' own do.
 Exit codes: 0 plan printed, 1 the node rejected the instruction (message on stderr), 2 bad
 arguments, 3 no instruction node answered within ``--timeout`` seconds.
@@ -18,6 +20,7 @@ from typing import Callable, Sequence
 
 from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
 from rclpy.expand_topic_name import expand_topic_name
+from rclpy.qos import DurabilityPolicy
 from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
@@ -133,12 +136,17 @@ class InstructClient(ContextNode):
             self.reply.error = str(data.get("error"))
 
     def connected(self) -> bool:
-        """True once an instruction node is matched on the request and both reply topics."""
-        return (
-            self.publisher.get_subscription_count() > 0
-            and self.plans.get_publisher_count() > 0
-            and self.errors.get_publisher_count() > 0
-        )
+        """True once an instruction node is matched on the request and both reply topics: the
+        publisher has matched every subscription of the instruction topic in the graph (that our
+        QoS can match), one of them the instruction node's (it publishes on the plan topic)."""
+        if self.plans.get_publisher_count() == 0 or self.errors.get_publisher_count() == 0:
+            return False
+        instruction_topic, stages_topic, _ = self.topics
+        answering = {(info.node_namespace, info.node_name) for info in self.node.get_publishers_info_by_topic(stages_topic)}
+        readers = [info for info in self.node.get_subscriptions_info_by_topic(instruction_topic)
+                   if info.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL]  # never matches our writer
+        return (any((info.node_namespace, info.node_name) in answering for info in readers)
+                and self.publisher.get_subscription_count() >= len(readers))
 
     def answered(self) -> bool:
         """True once the plan of, or the error about, our instruction has arrived."""

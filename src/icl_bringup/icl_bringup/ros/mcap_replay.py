@@ -11,7 +11,12 @@ that was killed writes none) the folder's ``.mcap`` files are read, with a note 
 A recording may come from anyone: a schema whose package is not an installed ROS message package
 is refused before anything is imported (:func:`~icl_bringup.ros.mcap_io.message_class`), and a
 message whose CDR does not deserialize as its type is skipped and counted (``--raw`` publishes
-it unchanged).
+it unchanged, except an empty one: Fast DDS delivers no empty sample and holds back every later
+sample of its writer). Reading is bounded (:func:`~icl_bringup.ros.mcap_io.iter_records`: chunks
+and messages over their size bounds are skipped and counted), at most :data:`MAX_REPLAY_BYTES` of
+messages are loaded, topics of the ROS infrastructure and names that are no topic names are not
+replayed, and a recorded gap longer than :data:`MAX_GAP_S` (after ``--rate``) is shortened to it,
+with a note. The exit status is 1 where subscribers did not acknowledge what was published.
 """
 from __future__ import annotations
 
@@ -23,17 +28,34 @@ from pathlib import Path
 from typing import Sequence
 
 from rclpy.duration import Duration
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.validate_full_topic_name import validate_full_topic_name
 from rosbags.interfaces import Qos, QosTime
 
-from icl_bringup.ros.mcap_io import RecordedMessage, bag_files, iter_records, message_class
-from icl_common.ros.nodes import run_node, without_ros_args
+from icl_bringup.ros.mcap_io import (INFRASTRUCTURE_TOPICS, ReadReport, RecordedMessage, bag_files, iter_records,
+                                     message_class)
+from icl_common.core.log_text import clip
+from icl_common.ros.nodes import deserialized, run_node, without_ros_args
 
 #: Messages each replay publisher keeps (for a late transient-local subscriber, and for bursts).
 REPLAY_DEPTH = 100
+#: The ``--rate`` range: from a thousandth of the recorded speed to a thousand times it.
+RATE_RANGE = (1e-3, 1e3)
+#: The longest ``--wait-for-subscribers`` (seconds).
+MAX_WAIT_FOR_SUBSCRIBERS = 3600.0
+#: The longest wait between two messages (seconds, after ``--rate``): a longer recorded gap is
+#: shortened to this, with a note.
+MAX_GAP_S = 60.0
+#: The most message bytes a replay loads (it sorts a recording by log time in memory); replay a
+#: larger recording a few ``--topics`` at a time.
+MAX_REPLAY_BYTES = 2 * 1024**3
+#: The CDR encapsulation header every serialized message starts with; a shorter payload is no message.
+CDR_HEADER_BYTES = 4
+#: How long the replay waits, when it is done, until its subscribers acknowledged everything (s;
+#: longer than Fast DDS's heartbeat period of 3 s, after which a reader acknowledges at the latest).
+ACK_TIMEOUT_S = 5.0
 #: What a topic recorded without QoS profiles is republished with (this replay's rule before them).
 DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -92,6 +114,8 @@ class ReplayNode(Node):
         self.publishers_by_topic = {topic: self.create_publisher(msg_type, topic, qos)
                                     for topic, (msg_type, qos) in channels.items()}
         self.published = 0
+        self.exit_code = 0
+        self.offsets = schedule(messages, rate)
         self._next = 0  # index of the next message to publish
         self._start: float | None = None  # time.monotonic() of the current pass's start
         self._wait_deadline = time.monotonic() + wait_for_subscribers
@@ -111,10 +135,9 @@ class ReplayNode(Node):
             if not self.all_subscribed() and time.monotonic() < self._wait_deadline:
                 return
             self._start = time.monotonic()
-        first = self.messages[0].log_time_ns
         while True:
             message = self.messages[self._next]
-            wait = self._start + (message.log_time_ns - first) / 1e9 / self.rate - time.monotonic()
+            wait = self._start + self.offsets[self._next] - time.monotonic()
             if wait > 0:
                 break
             self.publishers_by_topic[message.topic].publish(message.cdr)
@@ -130,10 +153,32 @@ class ReplayNode(Node):
         self._timer.reset()
 
     def on_shutdown(self) -> None:
-        """Log what was published and wait (up to 2 s per topic) until subscribers acknowledged it."""
+        """Log what was published and wait (up to :data:`ACK_TIMEOUT_S` in all) until subscribers
+        acknowledged it; a topic whose subscribers did not is an error (exit status 1)."""
         self.get_logger().info(f"published {self.published} messages on {len(self.publishers_by_topic)} topics")
-        for publisher in self.publishers_by_topic.values():
-            publisher.wait_for_all_acked(Duration(seconds=2.0))
+        deadline = time.monotonic() + ACK_TIMEOUT_S
+        unacknowledged = [topic for topic, publisher in self.publishers_by_topic.items()
+                          if not publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))]
+        if unacknowledged:
+            self.exit_code = 1
+            self.get_logger().error(f"the subscribers of {clip(', '.join(unacknowledged))} did not acknowledge "
+                                    f"every message within {ACK_TIMEOUT_S:.0f} s: they may not have received them")
+
+
+def schedule(messages: Sequence[RecordedMessage], rate: float) -> list[float]:
+    """Seconds after the start at which each of ``messages`` (in log-time order) is published:
+    ``(log_time_i - log_time_0) / rate``, with every gap between two messages longer than
+    :data:`MAX_GAP_S` shortened to it (their number said on stderr)."""
+    offsets, shortened = [0.0], 0
+    for before, after in zip(messages, messages[1:]):
+        gap = (after.log_time_ns - before.log_time_ns) / 1e9 / rate
+        if gap > MAX_GAP_S:
+            gap, shortened = MAX_GAP_S, shortened + 1
+        offsets.append(offsets[-1] + gap)
+    if shortened:
+        print(f"icl replay: shortened {shortened} gaps between messages longer than {MAX_GAP_S:.0f} s "
+              f"(at --rate {rate:g}) to {MAX_GAP_S:.0f} s", file=sys.stderr)
+    return offsets
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
@@ -154,10 +199,11 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     except ValueError as error:
         parser.error(str(error))
     args = parser.parse_args(own_argv)
-    if not args.rate > 0:
-        parser.error(f"--rate must be positive, got {args.rate}")
-    if not args.wait_for_subscribers >= 0:
-        parser.error(f"--wait-for-subscribers must be 0 or more seconds, got {args.wait_for_subscribers}")
+    if not RATE_RANGE[0] <= args.rate <= RATE_RANGE[1]:
+        parser.error(f"--rate must be between {RATE_RANGE[0]:g} and {RATE_RANGE[1]:g}, got {args.rate}")
+    if not 0 <= args.wait_for_subscribers <= MAX_WAIT_FOR_SUBSCRIBERS:
+        parser.error(f"--wait-for-subscribers must be 0 to {MAX_WAIT_FOR_SUBSCRIBERS:.0f} seconds, "
+                     f"got {args.wait_for_subscribers}")
     try:
         exists = args.recording.is_file() or args.recording.is_dir()
     except OSError as error:  # e.g. a name too long for the file system
@@ -178,21 +224,53 @@ def recording_files(recording: Path) -> list[Path]:
     return files
 
 
+def replayable_topic(topic: str) -> str | None:
+    """Why ``topic`` (a recorded channel's name) is not replayed, or None: it must be a full ROS
+    topic name and not one of the ROS infrastructure's, which every node publishes itself."""
+    if topic in INFRASTRUCTURE_TOPICS:
+        return "ROS infrastructure topics"
+    try:
+        validate_full_topic_name(topic)
+    except (InvalidTopicNameException, ValueError, TypeError):
+        return "channels whose name is no full ROS topic name"
+    return None
+
+
 def load_messages(recording: Path, topics: Sequence[str] | None) -> list[RecordedMessage]:
     """The messages of ``recording`` (an MCAP file or a bag folder; only those on ``topics`` if
-    given), in log-time order.
+    given), in log-time order. What reading skipped (:class:`ReadReport`), topics that are not
+    replayed (:func:`replayable_topic`) and a read that stopped early are said on stderr.
 
-    Raises ValueError when it cannot be read as a recording, or holds nothing to replay (naming
-    the topics it does hold).
+    Raises ValueError when it cannot be read as a recording, holds more than
+    :data:`MAX_REPLAY_BYTES` of wanted messages, or holds nothing to replay (naming the topics it
+    does hold).
     """
+    report = ReadReport()
+    messages: list[RecordedMessage] = []
+    held: set[str] = set()
+    loaded = 0
     try:
-        everything = [message for path in recording_files(recording) for message in iter_records(path)]
+        for path in recording_files(recording):
+            for message in iter_records(path, report):
+                held.add(message.topic)
+                if topics is not None and message.topic not in topics:
+                    continue
+                refused = replayable_topic(message.topic)
+                if refused is not None:
+                    report.skipped[f"messages on {refused} ({clip(message.topic, 60)}, ...)"] += 1
+                    continue
+                loaded += len(message.cdr)
+                if loaded > MAX_REPLAY_BYTES:
+                    raise ValueError(f"{recording} holds more than {MAX_REPLAY_BYTES} bytes of messages"
+                                     f"{' on the wanted topics' if topics else ''}; replay a few --topics at a time")
+                messages.append(message)
     except OSError as error:
         raise ValueError(f"cannot read {recording}: {error.strerror or error}") from error
-    messages = [m for m in everything if topics is None or m.topic in topics]
+    for note in report.notes():
+        print(f"icl replay: {note}", file=sys.stderr)
     if not messages:
-        held = sorted({m.topic for m in everything})
-        what = f"none on {', '.join(topics)}; it holds {', '.join(held)}" if held and topics else "no messages"
+        shown = sorted(clip(topic, 60) for topic in held)[:20]
+        what = f"none on {clip(', '.join(topics))}; it holds {', '.join(shown)}" if held and topics else "no messages"
         raise ValueError(f"{recording} holds nothing to replay ({what})")
     return sorted(messages, key=lambda message: message.log_time_ns)
 
@@ -208,24 +286,23 @@ def channels_of(messages: Sequence[RecordedMessage]) -> dict[str, tuple[type, Qo
 
 
 def deserializable(messages: Sequence[RecordedMessage], channels: dict[str, tuple[type, QoSProfile]],
-                   recording: Path) -> list[RecordedMessage]:
-    """The messages whose CDR deserializes as their topic's type; the others are skipped and their
-    number (with the first one's topic and log time) said on stderr. ValueError when none is left."""
+                   recording: Path, raw: bool = False) -> list[RecordedMessage]:
+    """The messages whose CDR deserializes as their topic's type (``raw``: every message with at
+    least a CDR header); the others are skipped and their number (with the first one's topic and
+    log time) said on stderr. ValueError when none is left."""
     kept, skipped = [], []
     for message in messages:
-        try:
-            deserialize_message(message.cdr, channels[message.topic][0])
-        except _rclpy.RMWError:
-            skipped.append(message)
-            continue
-        kept.append(message)
+        ok = len(message.cdr) >= CDR_HEADER_BYTES if raw else deserialized(message.cdr, channels[message.topic][0]) is not None
+        (kept if ok else skipped).append(message)
+    what = ("shorter than a CDR header (Fast DDS delivers no empty sample, nor any later one of its writer)" if raw
+            else "whose CDR does not deserialize as their type")
     if skipped:
         first = skipped[0]
-        print(f"icl replay: skipped {len(skipped)} of {len(messages)} messages whose CDR does not deserialize as "
-              f"their type (the first on {first.topic} at log time {first.log_time_ns}); --raw publishes them",
+        print(f"icl replay: skipped {len(skipped)} of {len(messages)} messages {what} (the first on "
+              f"{clip(first.topic)} at log time {first.log_time_ns}){'' if raw else '; --raw publishes them'}",
               file=sys.stderr)
     if not kept:
-        raise ValueError(f"{recording} holds nothing to replay (no message deserializes as its type)")
+        raise ValueError(f"{recording} holds nothing to replay (no message {'holds a CDR header' if raw else 'deserializes as its type'})")
     return kept
 
 
@@ -236,8 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         messages = load_messages(args.recording, args.topics)
         channels = channels_of(messages)
-        if not args.raw:
-            messages = deserializable(messages, channels, args.recording)
+        messages = deserializable(messages, channels, args.recording, raw=args.raw)
     except ValueError as error:
         print(f"icl replay: {error}", file=sys.stderr)
         return 1

@@ -9,11 +9,16 @@ subscription adapts to what the publishers offer (reliable only if they all are,
 camera is recorded too; transient-local only if they all are, so a latched plan is), and the
 channel keeps every publisher's offered QoS and the type hash. See
 :mod:`icl_bringup.ros.mcap_io` for the file layout and crash safety.
+
+A write that fails (a full disk) stops the recording with one line on stderr and exit status 1:
+the file keeps its whole records and ends there, and its metadata counts what it holds. Once the
+recorder is stopping, further SIGINT/SIGTERM are noted and the recording is finished all the same.
 """
 from __future__ import annotations
 
 import argparse
 import functools
+import signal
 import sys
 import time
 from enum import Enum
@@ -29,15 +34,17 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.validate_topic_name import validate_topic_name
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from icl_bringup.ros.mcap_io import COMPRESSIONS, RecordingWriter, WriterOptions, message_class, type_hash
+from icl_bringup.ros.mcap_io import (COMPRESSIONS, INFRASTRUCTURE_TOPICS, MAX_CHUNK_SIZE, MAX_MESSAGE_BYTES,
+                                     RecordingFailed, RecordingWriter, WriterOptions, message_class, type_hash)
 from icl_common.core.log_text import clip
 from icl_common.ros.nodes import matching_qos, run_node, without_ros_args
-from icl_common.core.topics import DESIGN_TOPICS
+from icl_common.core.topics import CAMERA_INFO_TOPIC, DESIGN_TOPICS
 
-#: The topics of the DESIGN.md graph (recorded when no topic is named).
-DEFAULT_TOPICS: tuple[str, ...] = DESIGN_TOPICS
-#: Topics of the ROS infrastructure, left out by ``--all``.
-INFRASTRUCTURE_TOPICS = frozenset({"/rosout", "/parameter_events"})
+#: The topics recorded when no topic is named: the DESIGN.md graph's and the camera model beside the
+#: image (what a recording needs to be used as a camera's).
+DEFAULT_TOPICS: tuple[str, ...] = (*DESIGN_TOPICS, CAMERA_INFO_TOPIC)
+#: The longest ``--flush-interval`` and ``--discovery-period`` (seconds).
+MAX_PERIOD_S = 3600.0
 #: Messages each recording subscription queues (rosbag2's default depth).
 RECORD_QUEUE_DEPTH = 100
 
@@ -73,11 +80,28 @@ class RecorderNode(Node):
         self.wanted = tuple(self.resolve_topic_name(topic) for topic in topics)
         self.record_all = record_all
         self._recorded: dict[str, object] = {}
+        self.oversized = 0  # messages over MAX_MESSAGE_BYTES, not recorded
+        self.failed: str | None = None
+        self.exit_code = 0
         self.create_timer(discovery_period, self._discover)
-        self.create_timer(flush_interval, self.writer.flush)
+        self.create_timer(flush_interval, lambda: self._guarded(self.writer.flush))
         self._discover()
         what = "all topics" if record_all else ", ".join(self.wanted)
-        self.get_logger().info(f"recording {what} to {writer.bag_folder or writer.path}")
+        self.get_logger().info(f"recording {clip(what)} to {writer.bag_folder or writer.path}")
+
+    def finished(self) -> bool:
+        """True once a write failed (the recording cannot go on)."""
+        return self.failed is not None
+
+    def _guarded(self, write) -> None:
+        """``write()``; a failed write (:class:`RecordingFailed`, e.g. a full disk) stops the recording."""
+        if self.failed is not None:
+            return
+        try:
+            write()
+        except RecordingFailed as error:
+            self.failed, self.exit_code = str(error), 1
+            self.get_logger().error(f"recording stopped: {error}")
 
     def _wanted(self, topic: str) -> bool:
         return topic not in INFRASTRUCTURE_TOPICS if self.record_all else topic in self.wanted
@@ -90,7 +114,8 @@ class RecorderNode(Node):
             if not publishers:
                 continue  # only subscribers so far: wait to see what the publishers offer
             if len(types) > 1:
-                self.get_logger().warning(f"topic {topic} has several types {types}; recording {types[0]}")
+                self.get_logger().warning(f"topic {clip(topic)} has several types {clip(', '.join(types))}; "
+                                          f"recording {clip(types[0])}")
             self._subscribe(topic, types[0], publishers)
 
     def _subscribe(self, topic: str, type_name: str, publishers: Sequence[TopicEndpointInfo]) -> None:
@@ -98,19 +123,22 @@ class RecorderNode(Node):
         try:
             msg_type = message_class(type_name)
             qos = matching_qos(offers, RECORD_QUEUE_DEPTH)  # rosbag2's adapt_request_to_offers rule
-            self.writer.add_topic(topic, type_name, [offered_qos(offer) for offer in offers],
-                                  self._type_hash(topic, type_name, publishers))
+            hash_string = self._type_hash(topic, type_name, publishers)
+            self._guarded(lambda: self.writer.add_topic(topic, type_name, [offered_qos(offer) for offer in offers],
+                                                        hash_string))
+            if self.failed is not None:
+                return
         except (ValueError, FileNotFoundError) as error:
-            self.get_logger().error(f"cannot record {topic}: {clip(str(error))}")
+            self.get_logger().error(f"cannot record {clip(topic)}: {clip(str(error))}")
             self._recorded[topic] = None  # do not retry every period
             return
         if len({(offer.reliability, offer.durability) for offer in offers}) > 1:
-            self.get_logger().warning(f"the publishers of {topic} offer different QoS; subscribed "
+            self.get_logger().warning(f"the publishers of {clip(topic)} offer different QoS; subscribed "
                                       f"{qos.reliability.name.lower()}, {qos.durability.name.lower()} to match them all")
         self._recorded[topic] = self.create_subscription(
             msg_type, topic, functools.partial(self._on_message, topic), qos, raw=True
         )
-        self.get_logger().info(f"subscribed to {topic} [{type_name}]")
+        self.get_logger().info(f"subscribed to {clip(topic)} [{clip(type_name)}]")
 
     def _type_hash(self, topic: str, type_name: str, publishers: Sequence[TopicEndpointInfo]) -> str:
         """The type hash the publishers announce (as ros2 bag records it), or the installed type's
@@ -122,12 +150,19 @@ class RecorderNode(Node):
             return installed
         (hash_string,) = announced
         if installed and hash_string != installed:
-            self.get_logger().warning(f"the publishers of {topic} announce type hash {hash_string}, the installed "
-                                      f"{type_name} is {installed}: the recorded definition may not match their data")
+            self.get_logger().warning(f"the publishers of {clip(topic)} announce type hash {clip(hash_string)}, the "
+                                      f"installed {clip(type_name)} is {installed}: the recorded definition may not "
+                                      "match their data")
         return hash_string
 
     def _on_message(self, topic: str, cdr: bytes, info: dict) -> None:
-        self.writer.write(topic, cdr, time.time_ns(), info.get("source_timestamp"))
+        if len(cdr) > MAX_MESSAGE_BYTES:
+            self.oversized += 1
+            self.get_logger().warning(f"not recorded: a message of {len(cdr)} bytes on {clip(topic)}, over the "
+                                      f"{MAX_MESSAGE_BYTES}-byte bound ({self.oversized} so far)",
+                                      throttle_duration_sec=5.0)
+            return
+        self._guarded(lambda: self.writer.write(topic, cdr, time.time_ns(), info.get("source_timestamp")))
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
@@ -141,7 +176,8 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
                         help="bag folder to create (must not exist): DIR/DIR_0.mcap and metadata.yaml, as ros2 bag record -s mcap -o DIR")
     parser.add_argument("-a", "--all", action="store_true", help="record every topic except /rosout and /parameter_events")
     parser.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd", help="chunk compression (default zstd)")
-    parser.add_argument("--chunk-size", type=int, default=1024 * 1024, help="bytes of messages per chunk (default 1 MiB)")
+    parser.add_argument("--chunk-size", type=int, default=1024 * 1024,
+                        help=f"bytes of messages per chunk (default 1 MiB, at most {MAX_CHUNK_SIZE // 1024**2} MiB)")
     parser.add_argument("--flush-interval", type=float, default=1.0, help="seconds after which an open chunk is closed and written (default 1)")
     parser.add_argument("--discovery-period", type=float, default=0.5, help="seconds between looks for new topics (default 0.5)")
     try:
@@ -164,10 +200,35 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
             validate_topic_name(topic)
         except InvalidTopicNameException as error:
             parser.error(f"not a topic name: {clip(topic)} ({str(error).splitlines()[0]})")
-    for option in ("chunk_size", "flush_interval", "discovery_period"):
-        if not getattr(args, option) > 0:
-            parser.error(f"--{option.replace('_', '-')} must be positive, got {getattr(args, option)}")
+    for option, high in (("chunk_size", MAX_CHUNK_SIZE), ("flush_interval", MAX_PERIOD_S), ("discovery_period", MAX_PERIOD_S)):
+        value, flag = getattr(args, option), f"--{option.replace('_', '-')}"
+        if not value > 0:
+            parser.error(f"{flag} must be positive, got {value}")
+        if not value <= high:
+            parser.error(f"{flag} must be at most {f'{high:g} seconds' if isinstance(high, float) else f'{high} bytes'}, got {value}")
     return args
+
+
+class _FinishOnSignals:
+    """While recording and finishing, SIGINT/SIGTERM ask to stop (once the node spins, its own
+    handler does) and, after the first, are answered with a note: a second Ctrl-C never cuts the
+    finishing of the recording short."""
+
+    def __init__(self) -> None:
+        self.signals = 0
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.signals += 1
+        if self.signals == 2:
+            print("icl record: finishing the recording, a moment", file=sys.stderr)
+
+    def __enter__(self) -> "_FinishOnSignals":
+        self._previous = {sig: signal.signal(sig, self) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -186,11 +247,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"icl record: cannot create {target}: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
         return 2
     topics = args.topics or DEFAULT_TOPICS
-    try:
-        status = run_node(lambda: RecorderNode(writer, topics, args.all, args.discovery_period, args.flush_interval),
-                          "icl record", full_argv)
-    finally:
-        writer.close()
+    nodes: list[RecorderNode] = []
+
+    def make_node() -> RecorderNode:
+        nodes.append(RecorderNode(writer, topics, args.all, args.discovery_period, args.flush_interval))
+        return nodes[-1]
+
+    close_error = None
+    with _FinishOnSignals() as signals:
+        try:
+            status = run_node(make_node, "icl record", full_argv) if not signals.signals else 0
+        finally:
+            try:
+                writer.close()
+            except RecordingFailed as error:  # one line: what could not be written, what was kept
+                close_error = str(error)
+    failed = close_error or (nodes[-1].failed if nodes else None)
+    if failed:
+        print(f"icl record: {failed}", file=sys.stderr)
+        return 1
     print(f"icl record: wrote {writer.message_count} messages on {len(writer.topics)} topics to {target}")
     return status
 

@@ -32,10 +32,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.utilities import remove_ros_args
 
 from icl_common.core import topics
+from icl_common.core.log_text import clip
 from icl_common.core.parameters import ConfigParameter, config_parameters, replaced
 
 ConfigT = TypeVar("ConfigT")
@@ -103,6 +105,33 @@ def matching_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
     )
+
+
+def deserialized(cdr: bytes, msg_type: type) -> object | None:
+    """The ``msg_type`` message that the CDR bytes ``cdr`` hold, or None where they do not
+    deserialize as one (rmw refuses them: too short, a length beyond the data, ...)."""
+    try:
+        return deserialize_message(cdr, msg_type)
+    except _rclpy.RMWError:
+        return None
+
+
+def create_checked_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[object], None],
+                                qos: QoSProfile, on_malformed: Callable[[int], None],
+                                event_callbacks: SubscriptionEventCallbacks | None = None):
+    """A subscription of ``msg_type`` on ``topic`` that sees every sample, also one that is not a
+    ``msg_type``: it takes the raw CDR and deserializes it itself (:func:`deserialized`), so a
+    malformed sample goes to ``on_malformed(its size in bytes)`` instead of vanishing inside rmw's
+    take, and ``callback`` gets every good message as a plain subscription would."""
+
+    def take(cdr: bytes) -> None:
+        message = deserialized(cdr, msg_type)
+        if message is None:
+            on_malformed(len(cdr))
+        else:
+            callback(message)
+
+    return node.create_subscription(msg_type, topic, take, qos, raw=True, event_callbacks=event_callbacks)
 
 
 def qos_name(profile: QoSProfile) -> str:
@@ -278,7 +307,7 @@ class _LiveConfig:
         changes = _changes(self.parameters, changed)
         if changes:
             self.config = replaced(self.config, changes)
-            self.node.get_logger().info(f"parameters set: {changes}; {self.when(changed)}")
+            self.node.get_logger().info(f"parameters set: {clip(str(changes))}; {self.when(changed)}")
             self.on_change(self.config)
 
     def set_atomically(self, changed: list[Parameter]) -> SetParametersResult:

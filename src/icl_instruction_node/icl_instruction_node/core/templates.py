@@ -110,6 +110,10 @@ def _pair(entry: object, objects: Sequence[str], receptacles: Sequence[str]) -> 
     return item, receptacle
 
 
+#: Largest instruction file read (about 10 000 instructions).
+MAX_INSTRUCTION_FILE_BYTES = 1 << 20
+
+
 def load_instructions(spec: str) -> tuple[Plan, ...]:
     """The plans of an instruction set: ``"templates"`` (every template), ``"paper"`` (the paper's
     instruction over bowl, bread and vase) or the path of a UTF-8 text file, one instruction a line
@@ -132,7 +136,11 @@ def load_instructions(spec: str) -> tuple[Plan, ...]:
 def _instruction_file(path: Path) -> tuple[Plan, ...]:
     """The plans of an instruction file (see :func:`load_instructions`)."""
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        with path.open("rb") as stream:
+            data = stream.read(MAX_INSTRUCTION_FILE_BYTES + 1)  # bounded: /dev/zero or a huge file is refused
+        if len(data) > MAX_INSTRUCTION_FILE_BYTES:
+            raise ValueError(f"instruction file {str(path)!r:.200} is larger than {MAX_INSTRUCTION_FILE_BYTES} bytes")
+        lines = data.decode("utf-8").splitlines()
     except FileNotFoundError:
         raise ValueError(f"instruction file {str(path)!r} does not exist (or use one of: "
                          f"{', '.join(INSTRUCTION_SETS)})") from None

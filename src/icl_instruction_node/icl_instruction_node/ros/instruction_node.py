@@ -11,7 +11,11 @@ echoes at most that many characters of the text. Instructions are read keep-all 
 none is dropped at this node's queue and every one taken is answered; those a sender's writer
 dropped before delivery DDS reports lost, and the node counts them and publishes
 ``{"text": null, "error": "N instructions were lost ...", "dropped": <count so far>}`` on
-``/instruction/error``.
+``/instruction/error``. A message that is not a std_msgs/String (its CDR does not deserialize)
+is counted as dropped too, with ``{"text": null, "error": "a message of N bytes on ... is not a
+std_msgs/String; dropped", "dropped": <count so far>}``, and the sender's later messages are
+taken as before. (A sender that publishes an empty sample stalls its own writer in Fast DDS:
+none of its later samples reach any reader, so there is nothing here to count.)
 """
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ from icl_common.core.log_text import clip
 from icl_common.core.parameters import parameter
 from icl_instruction_node.core.parser import MAX_LENGTH, check_length, parse_instruction
 from icl_instruction_node.core.plan import InstructionError
-from icl_common.ros.nodes import EVENT_QOS, LATCHED_QOS, declare_config, run_node
+from icl_common.ros.nodes import EVENT_QOS, LATCHED_QOS, create_checked_subscription, declare_config, run_node
 
 NODE_NAME = "icl_instruction"
 
@@ -56,11 +60,17 @@ class InstructionNode(Node):
         super().__init__(NODE_NAME, context=context)
         self.config = declare_config(self, InstructionNodeConfig)
         self.answered = 0
-        self.dropped = 0
+        self.lost = 0  # what DDS reported lost before delivery
+        self.malformed = 0  # messages taken that are no std_msgs/String
         self._plans = self.create_publisher(String, self.config.stages_topic, LATCHED_QOS)
         self._errors = self.create_publisher(String, self.config.error_topic, LATCHED_QOS)
-        self.create_subscription(String, self.config.instruction_topic, self._on_instruction, EVENT_QOS,
-                                 event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
+        create_checked_subscription(self, String, self.config.instruction_topic, self._on_instruction, EVENT_QOS,
+                                    self._on_malformed, SubscriptionEventCallbacks(message_lost=self._on_lost))
+
+    @property
+    def dropped(self) -> int:
+        """Instructions that got no answer: those DDS lost and the messages that were no String."""
+        return self.lost + self.malformed
 
     def _on_instruction(self, message: String) -> None:
         self.answered += 1
@@ -77,9 +87,17 @@ class InstructionNode(Node):
 
     def _on_lost(self, info: QoSMessageLostInfo) -> None:
         """DDS says instructions were lost on their way here (a sender's writer dropped them)."""
-        self.dropped = info.total_count
-        error = f"{info.total_count_change} instructions were lost before this node could take them (overload)"
-        self.get_logger().warning(f"{error}; {self.dropped} in all")
+        self.lost = info.total_count
+        self._report_dropped(f"{info.total_count_change} instructions were lost before this node could take them (overload)")
+
+    def _on_malformed(self, size: int) -> None:
+        """A message on the instruction topic whose CDR is no std_msgs/String."""
+        self.malformed += 1
+        topic = self.resolve_topic_name(self.config.instruction_topic)
+        self._report_dropped(f"a message of {size} bytes on {topic} is not a std_msgs/String; dropped")
+
+    def _report_dropped(self, error: str) -> None:
+        self.get_logger().warning(f"{error}; {self.dropped} dropped in all")
         self._errors.publish(String(data=error_message(None, error, dropped=self.dropped)))
 
 

@@ -4,8 +4,10 @@ A file holds the Q-network weights, the frozen encoder's weights, the config, th
 the plan, the stage, the action count and a format version; optionally the training state
 (target network, optimizer, trainer progress, RNG states) for ``icl train --resume``.
 Loading uses ``torch.load(..., weights_only=True)``, so a file can never run code; a file of
-another format version, or a corrupt, truncated or foreign one, is a :class:`CheckpointError` that
-names the file and the reason in a few words (never torch's own advice text). Files are
+another format version, or a corrupt, truncated, foreign or unsafe one (one that refers to Python
+objects such as ``posix.system``), is a :class:`CheckpointError` that names the file and the
+reason in a few words (never torch's own advice text). Weights that are not finite (NaN, inf)
+are refused at load, naming the tensor. Files are
 device-independent: every tensor is saved on the CPU and loaded with ``map_location`` (the CPU
 unless asked otherwise), so a run trained on a GPU resumes on a CPU and the other way round.
 """
@@ -103,6 +105,10 @@ def load_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") 
     if version != FORMAT_VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; "
                               f"this icl-ros reads version {FORMAT_VERSION}")
+    for part in ("model_state", "encoder_state"):
+        problem = _state_problem(payload.get(part))
+        if problem:
+            raise CheckpointError(f"checkpoint {str(path)!r} is refused: its {part} {problem}")
     try:
         return Checkpoint(
             config=TrainConfig.from_dict(json.loads(payload["config"])),
@@ -119,13 +125,39 @@ def load_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") 
         raise CheckpointError(f"checkpoint {str(path)!r} is malformed: {error!r}") from None
 
 
+def _state_problem(state: Any) -> str | None:
+    """What is wrong with a state dict of a checkpoint (None if nothing): not a dict of tensors, or
+    a tensor with values that are not finite (the first one, by name)."""
+    if not isinstance(state, dict) or not all(isinstance(value, torch.Tensor) for value in state.values()):
+        return "is not a dict of tensors"
+    for name, tensor in state.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            return (f"holds {bad} non-finite value(s) (NaN or inf) in {str(name)[:80]!r}: a diverged or "
+                    "tampered run, never a policy")
+    return None
+
+
+#: torch's phrasings of a refused global: ``Trying to load unsupported GLOBAL posix.system whose
+#: module posix is blocked`` and ``Unsupported global: GLOBAL x.y was not an allowed global``.
+_REFUSED_GLOBAL = re.compile(r"(?:unsupported GLOBAL|Unsupported global: GLOBAL) ([\w.]+)", re.IGNORECASE)
+#: The line of torch's weights-only refusal that says what it met (the rest is advice).
+_WEIGHTS_ONLY_DETAIL = re.compile(r"^((?:Trying to|Unsupported|Can only) .{0,120})", re.MULTILINE)
+
+
 def _unreadable_reason(error: Exception) -> str:
     """Why ``torch.load(weights_only=True)`` refused a file, in a few words of our own (torch's text
-    is pages of advice about its internals)."""
-    refused = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(error))
+    is pages of advice about its internals): an unsafe file (a Python object it refers to, which the
+    safe loader, ``weights_only=True``, refuses), other content that is not tensors and plain data,
+    or a corrupt or truncated one."""
+    text = str(error)
+    refused = _REFUSED_GLOBAL.search(text)
     if refused:
-        return (f"it refers to the Python object {refused.group(1)}, which is never loaded (loading it could "
-                "run code)")
+        return f"it refers to {refused.group(1)}, an unsafe global the safe loader refuses (it could run code)"
+    detail = _WEIGHTS_ONLY_DETAIL.search(text) if "Weights only load failed" in text else None
+    if detail and not detail.group(1).startswith("Unsupported operand"):  # an operand: bytes, not content
+        return (f"the safe loader refused its contents, which are not just tensors and plain data "
+                f"({detail.group(1).rstrip('.')[:80]})")
     return f"it is corrupt or truncated ({type(error).__name__})"
 
 

@@ -7,8 +7,10 @@ resolve their ``device`` setting here, and checkpoints hold CPU tensors whatever
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
-import torch
+if TYPE_CHECKING:  # torch is imported where a device is resolved: a config's checks need none of it
+    import torch
 
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
 #: The most torch threads a ``torch_threads`` setting may ask for (``torch.set_num_threads`` overflows
@@ -22,15 +24,19 @@ class DeviceError(ValueError):
 
 def available_devices() -> list[str]:
     """The devices this process can use: ``cpu``, and ``cuda:0`` ... when torch sees GPUs."""
+    import torch
+
     return ["cpu"] + [f"cuda:{index}" for index in range(torch.cuda.device_count())]
 
 
-def resolve_device(name: str) -> torch.device:
+def resolve_device(name: str) -> "torch.device":
     """The torch device for a ``device`` setting (``auto``, ``cpu``, ``cuda`` or ``cuda:N``).
 
     ``cuda`` without a GPU (or ``cuda:N`` past the last one) is a :class:`DeviceError` naming the
     devices available.
     """
+    import torch
+
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cpu":
@@ -44,10 +50,12 @@ def resolve_device(name: str) -> torch.device:
     raise DeviceError(f"unknown device {name!r}; use one of: {', '.join(DEVICES)} (or cuda:N)")
 
 
-def native_bfloat16(device: torch.device) -> bool:
+def native_bfloat16(device: "torch.device") -> bool:
     """Whether ``device`` computes bfloat16 matrix multiplies natively: a CUDA GPU that supports them,
     or a CPU whose oneDNN has bfloat16 kernels (AVX-512 BF16 / AMX). On other CPUs (AVX2 only)
     bfloat16 autocast is emulated and measured 8x slower than float32 (docs/learning.md)."""
+    import torch
+
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
     if device.type == "cpu":

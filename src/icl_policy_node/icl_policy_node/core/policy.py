@@ -7,7 +7,8 @@ a :class:`Plan` (a stage of one: :meth:`Plan.stage`), never a text: parse instru
 The encoder and the network run on ``device`` (``auto``: a GPU when there is one). A model that
 reads several frames (``history_frames`` > 1) acts on an episode's
 :class:`~icl_policy_node.core.feature_history.FeatureHistory`: ``act(image, plan, history=h)``
-with one history per episode.
+with one history per episode. A checkpoint whose config describes another MDQN than its weights
+(or one over :data:`MAX_POLICY_PARAMETERS`) is refused before the network is built.
 
 A frame's path is kept short (docs/ros.md, "Latency"): the LSTM's text features depend only on the
 plan's model text and the weights, so they are computed once per text (the newest
@@ -28,12 +29,15 @@ from icl_instruction_node.core.tokenizer import Vocabulary
 from icl_policy_node.core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to_tensor
+from icl_policy_node.core.greedy import masked_argmax
 from icl_policy_node.core.feature_history import FeatureHistory, newest_frame, stacked_dim
 from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.model import TextEncodings, build_q_network
 
 #: How many plan texts' LSTM features a policy keeps (plans arrive from anyone on the domain).
 TEXT_CACHE_SIZE = 64
+#: The largest MDQN a checkpoint may describe (the shipped one has about 0.8 million parameters).
+MAX_POLICY_PARAMETERS = 100_000_000
 
 
 class Policy:
@@ -50,10 +54,14 @@ class Policy:
         except EncoderError as error:
             raise CheckpointError(f"checkpoint encoder does not load: {error}") from None
         self.encoder.network.to(memory_format=torch.channels_last)  # the camera's H x W x 3 layout
-        self.history_frames = self.config.history_frames
+        self.history_frames = self.config.model.history_frames
         self.input_dim = stacked_dim(self.encoder.feature_dim, self.history_frames)  # the network's image input
-        self.network = build_q_network(self.input_dim, np.zeros((len(self.vocabulary), 50), np.float32),
-                                       checkpoint.n_actions, self.config.lstm_hidden, self.config.hidden_sizes)
+        embedding = np.zeros((len(self.vocabulary), 50), np.float32)
+        build = lambda: build_q_network(self.input_dim, embedding, checkpoint.n_actions,  # noqa: E731
+                                        self.config.model.lstm_hidden, self.config.model.hidden_sizes)
+        with torch.device("meta"):  # the shapes the config asks for, without allocating them
+            _check_network_fits(build(), checkpoint.model_state)
+        self.network = build()
         try:
             self.network.load_state_dict(checkpoint.model_state)
         except RuntimeError as error:
@@ -74,7 +82,7 @@ class Policy:
 
     def tokens(self, plan: Plan) -> np.ndarray:
         """The plan's model text as the network reads it: 1 x ``max_tokens`` vocabulary ids."""
-        return np.asarray(self.vocabulary.encode(plan.model_text, self.config.max_tokens), dtype=np.int64)[None]
+        return np.asarray(self.vocabulary.encode(plan.model_text, self.config.model.max_tokens), dtype=np.int64)[None]
 
     def text_features(self, plan: Plan) -> torch.Tensor:
         """The LSTM's features (1 x hidden, on the policy's device) of the plan's model text, kept
@@ -100,13 +108,15 @@ class Policy:
         ids, values = list(plan.action_ids), [float(v) for v in q]
         if guard is not None:  # it keys on the view: the newest frame of a history stack
             return guard.choose(newest_frame(features, self.encoder.feature_dim), values, ids), values
-        return ids[int(q[ids].argmax())], values
+        allowed_mask = np.zeros(len(values), dtype=bool)
+        allowed_mask[ids] = True
+        return int(masked_argmax(q.numpy(), allowed_mask)), values
 
     @torch.inference_mode()
     def encode(self, image: np.ndarray) -> np.ndarray:
         """The frozen encoder's features (feature_dim,) of an RGB camera image (H x W x 3 uint8, the
         training size): what :meth:`act_features` takes."""
-        size = self.config.image_size
+        size = self.config.task.image_size
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != (size, size, 3):
             shape, dtype = getattr(image, "shape", None), getattr(image, "dtype", type(image).__name__)
             raise ValueError(f"image must be a ({size}, {size}, 3) uint8 array (the training camera size), "
@@ -130,6 +140,28 @@ class Policy:
         if history is not None:
             history.push(features)
         return chosen
+
+
+def _check_network_fits(network: torch.nn.Module, weights: dict[str, torch.Tensor]) -> None:
+    """A :class:`CheckpointError` unless the MDQN the checkpoint's config describes (``network``, on
+    the meta device) has at most :data:`MAX_POLICY_PARAMETERS` parameters and exactly the
+    checkpoint's weights, by name and shape: a config that asks for layers its weights do not have
+    is refused before anything that size is allocated."""
+    count = sum(parameter.numel() for parameter in network.parameters())
+    if count > MAX_POLICY_PARAMETERS:
+        raise CheckpointError(f"checkpoint config asks for an MDQN of {count:,} parameters; a policy has at most "
+                              f"{MAX_POLICY_PARAMETERS:,} ({MAX_POLICY_PARAMETERS * 4 / 2**30:.0f} GiB of float32)")
+    expected = {name: tuple(tensor.shape) for name, tensor in network.state_dict().items()}
+    found = {name: tuple(tensor.shape) for name, tensor in weights.items()}
+    for name, shape in expected.items():
+        if found.get(name) != shape:
+            have = "missing" if name not in found else f"of shape {found[name]}"
+            raise CheckpointError(f"checkpoint weights do not fit the MDQN its config describes: {name} should have "
+                                  f"shape {shape}, the file's is {have}")
+    unexpected = sorted(set(found) - set(expected))
+    if unexpected:
+        raise CheckpointError(f"checkpoint weights do not fit the MDQN its config describes: unexpected "
+                              f"{', '.join(unexpected[:3])[:200]}")
 
 
 def _check_plan(plan: object) -> None:

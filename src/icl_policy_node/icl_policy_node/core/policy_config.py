@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from icl_common.core import topics
 from icl_common.core.parameters import check_bounds, parameter
+from icl_instruction_node.core.plan import MAX_SUBTASKS
 
 from icl_policy_node.core.devices import MAX_TORCH_THREADS
 
@@ -21,7 +22,9 @@ class PolicyNodeConfig:
 
     ``stage``, ``max_steps`` and ``answer_timeout`` may be set while the node runs
     (``ros2 param set /icl_policy stage 0``); the others are read-only: the node builds its
-    checkpoint watcher, timer, torch threads and endpoints from them at start.
+    checkpoint watcher, timer, torch threads and endpoints from them at start. A ``stage`` set
+    while a plan is in force is refused unless that plan has the stage and the loaded model has
+    the actions it needs (:meth:`~icl_policy_node.ros.policy_node.PolicyNode.stage_problem`).
     """
 
     checkpoint: str = parameter(
@@ -29,7 +32,9 @@ class PolicyNodeConfig:
         "example); reloaded whenever the file changes")
     stage: int = parameter(
         -1, "which curriculum stage of the plan to run: 0 = the first subtask, -1 = the full plan "
-        "(negative counts from the end)", live="with the next plan on stages_topic")
+        f"(negative counts from the end); a plan has at most {MAX_SUBTASKS} stages, and a set while a plan "
+        "is in force must fit that plan and the loaded model", low=-MAX_SUBTASKS, high=MAX_SUBTASKS - 1,
+        live="with the next plan on stages_topic")
     max_steps: int = parameter(
         200, "actions per episode before the policy stops", low=1,
         live="at once: the running episode stops once it has taken that many actions")

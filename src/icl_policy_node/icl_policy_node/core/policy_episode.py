@@ -66,10 +66,7 @@ class EpisodeTracker:
 
     def set_plan(self, plan: Plan) -> None:
         """Take a new plan; the stage is the requested one (negative: counted from the end)."""
-        index = self.requested_stage if self.requested_stage >= 0 else plan.n_stages + self.requested_stage
-        if not 0 <= index < plan.n_stages:
-            raise ValueError(f"stage {self.requested_stage} out of range for a plan of {plan.n_stages} stages "
-                             f"(allowed {-plan.n_stages}..{plan.n_stages - 1})")
+        index = stage_index(self.requested_stage, plan)
         self.plan = plan
         self.stage_index = index
         self._stage_plan = plan.stage(index)
@@ -109,7 +106,8 @@ class EpisodeTracker:
         the stage plan is a stage of (by structure, never by text)."""
         if self._stage_plan is None or task.plan.n_stages <= self.stage_index:
             return False
-        return task.plan.stage(self.stage_index) == self._stage_plan
+        # Plan.stage(k) == stage plan, without building the stage (this runs on every document)
+        return task.plan.subtasks[: self.stage_index + 1] == self._stage_plan.subtasks
 
     def ready_to_act(self) -> bool:
         """True when there is a plan, the episode runs and (unless in camera mode) the sim verifies
@@ -130,6 +128,16 @@ class EpisodeTracker:
     def forget_in_flight(self) -> None:
         """Give up waiting for the answers of the actions in flight (the sim lost them)."""
         self.in_flight = 0
+
+
+def stage_index(stage: int, plan: Plan) -> int:
+    """The 0-based index of curriculum stage ``stage`` of ``plan`` (negative: counted from the end);
+    a stage the plan does not have is a ValueError saying which it has."""
+    index = stage if stage >= 0 else plan.n_stages + stage
+    if not 0 <= index < plan.n_stages:
+        raise ValueError(f"stage {stage} out of range for a plan of {plan.n_stages} stages "
+                         f"(allowed {-plan.n_stages}..{plan.n_stages - 1})")
+    return index
 
 
 class FramePacer(Generic[Frame]):

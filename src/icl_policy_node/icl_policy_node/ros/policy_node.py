@@ -8,8 +8,12 @@ and the sim has answered its previous action (one action in flight, see
 :mod:`icl_policy_node.core.policy_episode`), publishes ``/policy/status`` after
 every decision (after its command) and stops at success, failure or ``max_steps`` (a zero Twist).
 A frame that arrives before its document is decided on at once, and the command goes out when
-the document confirms the pair (docs/ros.md, "Latency"). The checkpoint is
-polled by mtime and reloaded when it changes; a missing or corrupt file is logged and waited for.
+the document confirms the pair; a document that arrived during the decision is taken at once,
+without a round of the executor in between (docs/ros.md, "Latency"). The status is JSON without
+NaN (a Q-value that is not finite is null). A live ``stage`` set is refused, with the reason,
+unless the plan in force has that stage and the loaded model the actions it needs. The checkpoint is
+polled by mtime and reloaded when it changes; a missing, corrupt or refused file (weights that do
+not fit its config, non-finite weights) is logged and waited for.
 Bad frames and documents are logged and skipped. Actions 3..9 are calls of the sim's
 interaction services (``/gripper``, ``/open``, ``/toggle``, ``/fill``, ``/pour``, ``/wash``:
 :func:`~icl_policy_node.core.commands.command_for_action`), one client each. Service calls are
@@ -38,7 +42,10 @@ import torch
 from geometry_msgs.msg import Twist
 from rclpy.context import Context
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidHandle
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -48,7 +55,7 @@ from icl_common.core.log_text import clip
 from icl_common.ros.nodes import (COMMAND_QOS, LATCHED_QOS, MatchingSubscription, declare_config, run_node,
                                   warn_if_domain_open)
 from icl_policy_node.core.policy_config import PolicyNodeConfig
-from icl_policy_node.core.policy_episode import EpisodeTracker, FramePacer
+from icl_policy_node.core.policy_episode import EpisodeTracker, FramePacer, stage_index
 from icl_policy_node.core.devices import resolve_device
 from icl_policy_node.core.feature_history import FeatureHistory
 from icl_policy_node.core.loop_guard import LoopGuard
@@ -63,6 +70,8 @@ from icl_sim_node.ros.sim_node import interaction_services
 #: Camera queue: deep enough that a burst of other (e.g. malformed) frames cannot push the sim's
 #: one good frame out of the queue.
 CAMERA_DEPTH = 50
+#: Most ``/sim/state`` documents taken at once after an early decision (:meth:`PolicyNode._take_waiting_states`).
+WAITING_STATES_TAKEN = 4
 
 
 class PolicyNode(Node):
@@ -72,6 +81,7 @@ class PolicyNode(Node):
         super().__init__("icl_policy", context=context)
         warn_if_domain_open(self)
         self.config = declare_config(self, PolicyNodeConfig, on_change=self._on_config)
+        self.add_on_set_parameters_callback(self._check_stage)
         torch.set_num_threads(self.config.torch_threads)
         self.tracker = EpisodeTracker(self.config.max_steps, self.config.stage, verified=self.config.mode == "sim")
         self._guard = LoopGuard() if self.config.loop_guard else None
@@ -95,8 +105,10 @@ class PolicyNode(Node):
         self.status_pub = self.create_publisher(String, self.config.status_topic, LATCHED_QOS)
         self.service_clients = interaction_clients(self, self.config.gripper_service)
         # the sim's topics are latched: a policy that starts later still gets the current frame
+        self._state_subscription = None
         if self.tracker.verified:
-            self.create_subscription(String, self.config.state_topic, self._on_state, LATCHED_QOS)
+            self._state_subscription = self.create_subscription(String, self.config.state_topic, self._on_state,
+                                                                LATCHED_QOS)
         self.create_subscription(String, self.config.stages_topic, self._on_plan, LATCHED_QOS)
         self.camera = MatchingSubscription(self, Image, self.config.image_topic, self._on_image, CAMERA_DEPTH,
                                            self.config.camera_qos)
@@ -108,6 +120,33 @@ class PolicyNode(Node):
         plan, ``max_steps`` and ``answer_timeout`` at once."""
         self.config = config
         self.tracker.requested_stage, self.tracker.max_steps = config.stage, config.max_steps
+
+    def _check_stage(self, changed: list[Parameter]) -> SetParametersResult:
+        """Refuse a ``stage`` set that :meth:`stage_problem` finds wrong, with its reason."""
+        for parameter in changed:
+            if parameter.name == "stage" and isinstance(parameter.value, int) and not isinstance(parameter.value, bool):
+                problem = self.stage_problem(parameter.value)
+                if problem is not None:
+                    return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    def stage_problem(self, stage: int) -> str | None:
+        """Why ``stage`` cannot run now (None if it can): the plan in force lacks it, or its plan
+        needs more actions than the loaded model has. Without a plan only the config's bound
+        (:data:`~icl_instruction_node.core.plan.MAX_SUBTASKS` stages) applies."""
+        plan = self.tracker.plan
+        if plan is None:
+            return None
+        try:
+            index = stage_index(stage, plan)
+        except ValueError as error:
+            return f"{error}: the plan in force is '{clip(plan.model_text)}'"
+        policy = self.watcher.policy
+        needed = plan.stage(index).n_actions
+        if policy is not None and needed > policy.n_actions:
+            return (f"stage {stage} of the plan in force needs {needed} actions, but the loaded model has "
+                    f"{policy.n_actions}; it can run stages of up to {policy.n_actions} actions")
+        return None
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_timer(self) -> None:
@@ -163,7 +202,7 @@ class PolicyNode(Node):
         policy = self.watcher.policy
         try:
             image = image_from_fields(msg.encoding, msg.height, msg.width, msg.step, msg.data,
-                                      policy.config.image_size if policy is not None else None)
+                                      policy.config.task.image_size if policy is not None else None)
         except FrameError as error:
             self.skipped_frames += 1
             self.get_logger().warning(f"skipped frame ({self.skipped_frames} so far): {error}",
@@ -177,6 +216,7 @@ class PolicyNode(Node):
         pair = self._pairing.add_frame(stamp, image)
         if pair is None:
             self._decide_early(stamp, image)
+            self._take_waiting_states()
         elif pair[1].step == self._view_step:  # else a late frame of an older view
             self._pair = pair
             self._act_if_ready()
@@ -195,6 +235,22 @@ class PolicyNode(Node):
             self._early = (stamp, policy, plan, policy.act(image, plan, history=trial), history, trial)
         except ValueError:
             return  # acting on it says why
+
+    def _take_waiting_states(self) -> None:
+        """Sim mode: handle the ``/sim/state`` documents that arrived while a frame was decided on
+        at once, without a round of the executor in between (the document that confirms the frame
+        is usually among them, and the command goes out now; docs/ros.md, "Latency"). The
+        subscription keeps one document, so this takes a few at most."""
+        subscription = self._state_subscription
+        for _ in range(WAITING_STATES_TAKEN):
+            try:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            except InvalidHandle:  # the node is being destroyed
+                return
+            if taken is None:
+                return
+            self._on_state(taken[0])
 
     # --- acting -----------------------------------------------------------------------------
     def _act_if_ready(self) -> None:
@@ -323,7 +379,7 @@ class PolicyNode(Node):
             "stage_text": self.tracker.stage_plan.model_text if has_plan else None,
             "action": action,
             "action_name": ACTION_NAMES[action] if action is not None else None,
-            "q_values": [round(float(q), 4) for q in q_values] if q_values is not None else None,
+            "q_values": [finite_or_none(q) for q in q_values] if q_values is not None else None,
             "step": self.tracker.step,
             "episode": self.tracker.episodes,
             "done": self.tracker.done,
@@ -334,7 +390,7 @@ class PolicyNode(Node):
             "verified": self.tracker.verified,
             "loop_guard_overrides": self._guard.overrides if self._guard is not None else None,
         }
-        self.status_pub.publish(String(data=json.dumps(status)))
+        self.status_pub.publish(String(data=json.dumps(status, allow_nan=False)))  # always valid JSON
 
     def _stop(self) -> None:
         """The episode is over: say so and leave the robot still."""
@@ -346,6 +402,12 @@ class PolicyNode(Node):
         """Leave the robot still: publish a zero Twist and wait (1 s at most) until it is delivered."""
         self.cmd_pub.publish(Twist())
         self.cmd_pub.wait_for_all_acked(Duration(seconds=1.0))
+
+
+def finite_or_none(value: float) -> float | None:
+    """A Q-value for the status JSON: rounded to 4 places, None where it is not finite (JSON has no NaN)."""
+    value = float(value)
+    return round(value, 4) if math.isfinite(value) else None
 
 
 def interaction_clients(node: Node, gripper_service: str) -> dict[str, Any]:

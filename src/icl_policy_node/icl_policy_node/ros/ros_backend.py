@@ -46,7 +46,7 @@ from icl_sim_node.core.sim_state import FramePairing, SimState, SimStateError, T
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.core.commands import FrameError, command_for_action, image_from_fields
 from icl_policy_node.ros.policy_node import interaction_clients, interaction_request
-from icl_policy_node.training.trainer import StepResult
+from icl_policy_node.training.backend import StepResult
 
 
 class BackendStopped(RuntimeError):

@@ -4,7 +4,7 @@
 running sim node (:mod:`icl_policy_node.ros.ros_backend`; start the sim with
 ``-p stages_topic:=training/task``). With ``instruction_from_topic:=true`` the instruction is the
 plan latched on ``/instruction/stages``. Every :class:`~icl_policy_node.core.train_config.TrainConfig` field is
-a parameter too (``-p stage_episodes:=50``). Both backends publish ``/training/progress`` (JSON:
+a parameter too, named ``group.field`` (``-p curriculum.stage_episodes:=50``). Both backends publish ``/training/progress`` (JSON:
 stage, episode, success_rate, epsilon, sps, ...) after every episode and write the run folder and
 checkpoints of :mod:`icl_policy_node.training.training_run` (atomic files: an interrupted run never leaves a
 broken checkpoint). Training runs in its own thread, so the executor keeps serving callbacks; the
@@ -35,7 +35,8 @@ from icl_policy_node.core.encoders import EncoderError, FrozenEncoder
 from icl_policy_node.ros.ros_backend import BackendStopped, RosBackend, RosBackendConfig
 from icl_policy_node.training.curriculum import training_layouts
 from icl_policy_node.training.training_run import ResumeError, start_run
-from icl_policy_node.training.trainer import EnvBackend, TrainingError
+from icl_policy_node.training.backend import EnvBackend
+from icl_policy_node.training.trainer import TrainingError
 
 BACKENDS: tuple[str, ...] = ("inprocess", "ros")
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
@@ -128,7 +129,7 @@ class TrainerNode(Node):
     def _instruction(self) -> str:
         """The instruction to train: the config's, or the first plan latched on the stages topic."""
         if not self.config.instruction_from_topic:
-            return self.train_config.instruction
+            return self.train_config.task.instruction
         self.get_logger().info(f"waiting for a plan on {self.resolve_topic_name(self.config.stages_topic)}")
         while not self._plan_arrived.wait(0.2):
             if self.stop.is_set():
@@ -138,7 +139,7 @@ class TrainerNode(Node):
 
     def _ros_backend(self, config: TrainConfig, encoder: FrozenEncoder) -> EnvBackend:
         assert self._ros is not None
-        return self._ros.use(encoder, config.reward, config.image_size)
+        return self._ros.use(encoder, config.reward, config.task.image_size)
 
     def _publish_progress(self, progress: dict[str, Any]) -> None:
         if self.stop.is_set():
@@ -148,10 +149,10 @@ class TrainerNode(Node):
     def _train(self) -> None:
         """The training thread: one session, then ask the main loop to end."""
         try:
-            config = self.train_config.replace(instruction=self._instruction())
+            config = self.train_config.replace(**{"task.instruction": self._instruction()})
             if self.config.backend == "ros" and len(training_layouts(config)) > 1:
                 raise ConfigError(f"the ros backend trains in the one layout of its sim node; layouts "
-                                  f"{config.layouts!r} names {len(training_layouts(config))} (use backend inprocess)")
+                                  f"{config.task.layouts!r} names {len(training_layouts(config))} (use backend inprocess)")
             factory = {"backend_factory": self._ros_backend} if self.config.backend == "ros" else {}
             result = start_run(config, self._publish_progress, show_progress=False,
                                run_dir=Path(self.config.run_dir) if self.config.run_dir else None, **factory)

@@ -70,32 +70,32 @@ def resolve_objects(spec: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
 
 
 def training_objects(plan: Plan, config: TrainConfig) -> tuple[str, ...]:
-    """The objects a run samples per episode: ``config.objects``, or the instruction's own object."""
-    return resolve_objects(config.objects) if config.objects else (plan.subtasks[0].object,)
+    """The objects a run samples per episode: ``config.task.objects``, or the instruction's own object."""
+    return resolve_objects(config.task.objects) if config.task.objects else (plan.subtasks[0].object,)
 
 
 def training_layouts(config: TrainConfig) -> tuple[str, ...]:
-    """The layouts a run's episodes sample from: ``config.layouts``, else just ``config.layout``."""
-    return parse_layouts(config.layouts) if config.layouts else (config.layout,)
+    """The layouts a run's episodes sample from: ``config.task.layouts``, else just ``config.task.layout``."""
+    return parse_layouts(config.task.layouts) if config.task.layouts else (config.task.layout,)
 
 
 def heldout_pairs(config: TrainConfig) -> tuple[Pair, ...]:
-    """The (object, receptacle) pairs ``config.heldout_pairs`` keeps out of training (a malformed or
+    """The (object, receptacle) pairs ``config.task.heldout_pairs`` keeps out of training (a malformed or
     unknown one is a :class:`ConfigError` naming it)."""
     try:
-        return parse_pairs(config.heldout_pairs, PICKABLE, RECEPTACLES)
+        return parse_pairs(config.task.heldout_pairs, PICKABLE, RECEPTACLES)
     except ValueError as error:
         raise ConfigError(f"heldout_pairs: {error}") from None
 
 
 def candidate_plans(plan: Plan, config: TrainConfig) -> tuple[Plan, ...]:
     """The run's instructions before the held-out pairs are taken out: the instruction set
-    ``config.instructions`` (templates | paper | FILE), else ``plan`` retargeted to every training
+    ``config.task.instructions`` (templates | paper | FILE), else ``plan`` retargeted to every training
     object. A bad or empty set is a :class:`ConfigError` naming it."""
-    if not config.instructions:
+    if not config.task.instructions:
         return tuple(plan.retarget(name) for name in training_objects(plan, config))
     try:
-        return load_instructions(config.instructions)
+        return load_instructions(config.task.instructions)
     except ValueError as error:
         raise ConfigError(f"instructions: {error}") from None
 
@@ -118,7 +118,7 @@ def training_plans(plan: Plan, config: TrainConfig) -> tuple[Plan, ...]:
                               f"{_instruction_set(config)} makes {shown or 'no pairs (it places nothing)'}")
     kept = tuple(candidate for candidate, pair in zip(candidates, pairs) if pair not in held_out)
     if not kept:
-        raise ConfigError(f"heldout_pairs {config.heldout_pairs!r} hold out every instruction of "
+        raise ConfigError(f"heldout_pairs {config.task.heldout_pairs!r} hold out every instruction of "
                           f"{_instruction_set(config)}")
     return kept
 
@@ -133,7 +133,7 @@ def _pair_or_none(plan: Plan) -> Pair | None:
 
 def _instruction_set(config: TrainConfig) -> str:
     """How an error names the run's instructions."""
-    return f"the instruction set {config.instructions!r}" if config.instructions else "the instruction"
+    return f"the instruction set {config.task.instructions!r}" if config.task.instructions else "the instruction"
 
 
 def _check_same_stages(plans: tuple[Plan, ...]) -> None:
@@ -152,11 +152,11 @@ def build_stages(plan: Plan, config: TrainConfig) -> list[Stage]:
     """The stages a run trains, in order (all of them with the curriculum, the last one without)."""
     plans = training_plans(plan, config)
     n_stages = plans[0].n_stages
-    indices = range(n_stages) if config.curriculum else [n_stages - 1]
-    budget = config.stage_episodes if config.curriculum else config.stage_episodes * n_stages
-    minimum = config.min_stage_episodes if config.curriculum else config.min_stage_episodes * n_stages
+    indices = range(n_stages) if config.curriculum.enabled else [n_stages - 1]
+    budget = config.curriculum.stage_episodes if config.curriculum.enabled else config.curriculum.stage_episodes * n_stages
+    minimum = config.curriculum.min_stage_episodes if config.curriculum.enabled else config.curriculum.min_stage_episodes * n_stages
     # a stage may end early only once epsilon has decayed
-    minimum = max(minimum, math.ceil(config.epsilon_decay_fraction * budget))
+    minimum = max(minimum, math.ceil(config.exploration.epsilon_decay_fraction * budget))
     stages = []
     for k in indices:
         stage_plans = tuple(p.stage(k) for p in plans)
@@ -167,33 +167,16 @@ def build_stages(plan: Plan, config: TrainConfig) -> list[Stage]:
 def epsilon_at(episode: int, stage: Stage, config: TrainConfig, first: bool) -> float:
     """Linear decay over the first part of the stage, from ``epsilon_start`` (the run's ``first``
     stage) or ``epsilon_restart`` (later stages, which start from trained weights) to ``epsilon_end``."""
-    start = config.epsilon_start if first else config.epsilon_restart
-    decay_episodes = max(1.0, config.epsilon_decay_fraction * stage.episode_budget)
+    start = config.exploration.epsilon_start if first else config.exploration.epsilon_restart
+    decay_episodes = max(1.0, config.exploration.epsilon_decay_fraction * stage.episode_budget)
     fraction = min(1.0, episode / decay_episodes)
-    return start + (config.epsilon_end - start) * fraction
+    return start + (config.exploration.epsilon_end - start) * fraction
 
 
 def passes(greedy_success: float | None, threshold: float) -> bool:
     """Whether a greedy success (None: none checked yet) reaches ``threshold``: the one test of the
     stage's exit, its retries, its confirmation and the learning-rate drop."""
     return greedy_success is not None and greedy_success >= threshold
-
-
-def learning_rate_at(best_check: float | None, config: TrainConfig) -> float:
-    """``learning_rate``, times ``learning_rate_drop`` once a greedy check of the stage (``best_check``:
-    the best so far, None before the first) has reached ``learning_rate_drop_at``. Every stage starts
-    at the full rate."""
-    dropped = passes(best_check, config.learning_rate_drop_at)
-    return config.learning_rate * (config.learning_rate_drop if dropped else 1.0)
-
-
-def acts_with_target(best_check: float | None, config: TrainConfig) -> bool:
-    """Whether the target network is the stage's policy (it acts, is checked and kept) rather than
-    the online one: always with ``policy_network = "target"``, and with ``"target_after_drop"``
-    once a greedy check of the stage (``best_check``) has reached ``learning_rate_drop_at``."""
-    if config.policy_network == "target_after_drop":
-        return passes(best_check, config.learning_rate_drop_at)
-    return config.policy_network == "target"
 
 
 class SuccessWindow:
@@ -231,10 +214,3 @@ class SuccessWindow:
     def rate(self) -> float:
         """Success rate over the window (0 when empty)."""
         return sum(self.outcomes) / len(self.outcomes) if self.outcomes else 0.0
-
-
-def stage_done(episodes: int, stage: Stage, greedy_success: float | None, threshold: float) -> bool:
-    """True once the stage's budget is spent, or (after its minimum) the greedy success reaches ``threshold``."""
-    if episodes >= stage.episode_budget:
-        return True
-    return episodes >= stage.min_episodes and passes(greedy_success, threshold)

@@ -20,9 +20,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from icl_policy_node.core.devices import native_bfloat16
-from icl_policy_node.core.train_config import OPTIMIZERS
+from icl_policy_node.core.train_config import OPTIMIZERS, TrainConfig
 from icl_policy_node.core.model import MultimodalQNetwork, TextEncodings, make_target, split_distinct_states
-from icl_policy_node.training.replay_buffer import Batch, RehearsalBatch
+from icl_policy_node.training.replay_buffer import Batch
 
 
 class NonFiniteLossError(RuntimeError):
@@ -84,6 +84,19 @@ class DQNLearner:
         #: the instructions the online and the target network acted on, until their weights change
         self._online_texts = TextEncodings(self.online)
         self._target_texts = TextEncodings(self.target)
+
+    @classmethod
+    def from_config(cls, online: MultimodalQNetwork, config: TrainConfig, device: torch.device) -> "DQNLearner":
+        """A learner of ``online`` as a run's config sets it up."""
+        optimisation, dqn = config.optimisation, config.dqn
+        return cls(online, optimisation.optimizer, optimisation.learning_rate, optimisation.grad_clip,
+                   dqn.target_sync_updates, target_tau=dqn.target_tau, device=device, bf16=optimisation.bf16_updates,
+                   advantage_alpha=dqn.advantage_alpha)
+
+    @property
+    def precision(self) -> str:
+        """What the update's forward passes run in: ``bfloat16`` (where ``bf16`` found it native) or ``float32``."""
+        return "bfloat16" if self.bf16 else "float32"
 
     def allow_actions(self, action_ids: tuple[int, ...]) -> None:
         """Act, explore and bootstrap only over ``action_ids`` of the head (a stage's own actions)."""
@@ -167,24 +180,9 @@ class DQNLearner:
         chosen = q.float().gather(1, actions.unsqueeze(1)).squeeze(1)
         return F.smooth_l1_loss(chosen, targets)
 
-    def distillation_loss(self, rehearsal: RehearsalBatch) -> torch.Tensor:
-        """Huber loss between Q(s, .) and the Q-values an earlier stage's checked weights gave the
-        same (state, instruction), over that stage's actions."""
-        features, tokens = self._tensor(rehearsal.features), self._tensor(rehearsal.tokens)
-        with torch.autocast(self.device.type, torch.bfloat16, enabled=self.bf16):
-            q = self.online(features, tokens)
-        width = rehearsal.q_values.shape[1]
-        allowed = self._tensor(rehearsal.allowed)
-        return F.smooth_l1_loss(q.float()[:, :width][allowed], self._tensor(rehearsal.q_values)[allowed])
-
-    def update(self, batch: Batch, rehearsal: RehearsalBatch | None = None) -> float:
-        """One gradient step on ``batch`` (and, given ``rehearsal``, on keeping an earlier stage's
-        Q-values: the loss is the mean over both parts' rows); returns the loss. A non-finite loss
-        raises, changing nothing."""
+    def update(self, batch: Batch) -> float:
+        """One gradient step on ``batch``; returns the loss. A non-finite loss raises, changing nothing."""
         loss = self.td_loss(batch)
-        if rehearsal is not None:
-            rows, kept = len(batch.actions), len(rehearsal.tokens)
-            loss = (rows * loss + kept * self.distillation_loss(rehearsal)) / (rows + kept)
         value = float(loss.item())
         if not math.isfinite(value):
             raise NonFiniteLossError(f"TD loss is {value} at update {self.updates}")
@@ -223,23 +221,6 @@ class DQNLearner:
         and the instructions' encodings (``text_features``), in float32."""
         return (network or self.online).q_from_text(self._tensor(features), text).cpu().numpy()
 
-    def act(self, features: np.ndarray, tokens: np.ndarray, epsilon: float | np.ndarray,
-            rng: np.random.Generator, network: nn.Module | None = None) -> np.ndarray:
-        """Epsilon-greedy actions of ``network`` (default: the online one) for N states, over the
-        allowed actions only (:meth:`allow_actions`)."""
-        return self.epsilon_greedy(self.q_values(features, tokens, network), epsilon, rng)
-
-    def epsilon_greedy(self, q_values: np.ndarray, epsilon: float | np.ndarray,
-                       rng: np.random.Generator) -> np.ndarray:
-        """Epsilon-greedy actions from N rows of :meth:`q_values` (``epsilon``: one for all rows, or
-        one per row), over the allowed actions only (``rng`` is drawn from only when an ``epsilon`` > 0)."""
-        allowed = self.allowed.cpu().numpy()
-        greedy = np.where(allowed, q_values, -np.inf).argmax(axis=1)
-        if np.all(np.asarray(epsilon) <= 0.0):  # greedy: draws nothing, so an episode's length never shifts it
-            return greedy
-        explore = rng.random(len(greedy)) < epsilon
-        return np.where(explore, rng.choice(np.flatnonzero(allowed), size=len(greedy)), greedy)
-
     def state_dict(self) -> dict[str, Any]:
         """Online, target and optimizer state plus the update count (for checkpoints and resume)."""
         return {"online": self.online.state_dict(), "target": self.target.state_dict(),
@@ -252,3 +233,16 @@ class DQNLearner:
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
         self._changed()
+
+
+class NetworkActor:
+    """One of a learner's networks as a rollout's actor, over the learner's allowed actions (the
+    learner keeps its networks' instruction encodings while their weights do not change)."""
+
+    def __init__(self, learner: DQNLearner, network: nn.Module) -> None:
+        self.learner, self.network = learner, network
+        self.allowed = learner.allowed.cpu().numpy()
+
+    def q_values(self, features: np.ndarray, tokens: np.ndarray) -> np.ndarray:
+        """N x n_actions Q-values of the network."""
+        return self.learner.q_values(features, tokens, self.network)

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, NamedTuple, Sequence
 
+import numpy as np
 import torch
 
 from icl_common.core.atomic_files import write_text_atomically
@@ -39,12 +40,13 @@ from icl_sim_node.core.world import Pose
 
 from icl_policy_node.training.history_backend import with_feature_history
 from icl_policy_node.training.inprocess_backend import InProcessBackend
-from icl_policy_node.training.trainer import EnvBackend
+from icl_policy_node.training.backend import EnvBackend
 from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.core.train_config import TrainConfig
 from icl_policy_node.training.curriculum import heldout_pairs, resolve_objects, training_layouts
-from icl_policy_node.core.loop_guard import CycleWatch, LoopGuard
+from icl_policy_node.core.loop_guard import LoopGuard
 from icl_policy_node.core.policy import Policy
+from icl_policy_node.training.rollout import Episode, Rollout
 from icl_policy_node.training.stats import spl_term, wilson_interval
 
 #: The splits of a grid's episodes, in table order (see the module docstring).
@@ -90,11 +92,20 @@ class EvaluationReport:
         """JSON-able form."""
         return asdict(self)
 
+    def _stage_line(self) -> str:
+        """The stage and its text; with several objects, the text with ``<object>`` for each of them."""
+        if len(self.per_object) < 2:
+            return f"stage {self.stage}: {self.stage_text}"
+        text = self.stage_text
+        for name in sorted(self.per_object, key=len, reverse=True):
+            text = text.replace(name, "<object>")
+        return f"stage {self.stage}: {text} (<object>: {', '.join(self.per_object)})"
+
     def table(self) -> str:
         """A plain-text table of the overall and per-object numbers."""
         lines = [f"{self.checkpoint} | layout {self.layout} | {'every one of the ' if self.every_start else ''}"
                  f"{self.poses} poses" + (" | loop guard" if self.loop_guard else ""),
-                 f"stage {self.stage}: {self.stage_text}",
+                 self._stage_line(),
                  f"{'object':<12}{'episodes':>9}{'success':>9}{'SPL':>7}{'wrong':>7}"]
         for name, row in self.per_object.items():
             lines.append(f"{name:<12}{row['episodes']:>9.0f}{row['success_rate']:>9.3f}{row['spl']:>7.3f}"
@@ -212,39 +223,51 @@ def _table(title: str, rows: dict[str, dict[str, Any]]) -> str:
 def _evaluation_backend(policy: Policy, layout: str, poses: str) -> EnvBackend:
     """One environment in ``layout`` whose episodes start in ``poses`` and whose features are the
     policy's image input (stacked over its :attr:`~Policy.history_frames`)."""
-    backend = InProcessBackend.from_config(policy.config.replace(layout=layout), policy.encoder, start_set=poses,
+    backend = InProcessBackend.from_config(policy.config.replace(**{"task.layout": layout}), policy.encoder, start_set=poses,
                                            n_envs=1)
     return with_feature_history(backend, policy.history_frames)
+
+
+class PolicyActor:
+    """A greedy :class:`Policy` acting on one plan (its actions allowed) as a rollout's actor."""
+
+    def __init__(self, policy: Policy, plan: Plan) -> None:
+        if plan.n_actions > policy.n_actions:
+            raise ValueError(f"the plan needs {plan.n_actions} actions but this model was trained with "
+                             f"{policy.n_actions}; it can follow stages of up to {policy.n_actions} actions")
+        self.policy = policy
+        self.allowed = np.zeros(policy.n_actions, dtype=bool)
+        self.allowed[list(plan.action_ids)] = True
+
+    @torch.inference_mode()
+    def q_values(self, features: np.ndarray, tokens: np.ndarray) -> np.ndarray:
+        """N x n_actions Q-values of the policy's network (its instruction encodings kept per text)."""
+        image = torch.from_numpy(np.asarray(features, dtype=np.float32)).to(self.policy.device)
+        return self.policy.network.q_from_text(image, self.policy.text_encodings.rows(tokens)).cpu().numpy()
 
 
 def play_episode(policy: Policy, backend: EnvBackend, plan: Plan, seed: int, limit: int,
                  loop_guard: bool = False, stop_at_cycle: bool = True, start: Pose | None = None) -> EpisodeResult:
     """One greedy episode of ``plan`` (with ``loop_guard``, through a fresh :class:`LoopGuard`) in the
     backend's environment 0, from ``start`` (an in-process backend's) or else a start drawn with
-    ``seed``, cut off after ``limit`` actions: the one episode loop of :func:`evaluate` and
-    :func:`evaluate_grid`.
+    ``seed``, cut off after ``limit`` actions, played by the trainer's :class:`Rollout`.
 
     Without the guard the policy is frozen and memoryless, so once the episode's situation comes
     back (:class:`CycleWatch`) it would repeat itself until ``limit`` without ending; with
     ``stop_at_cycle`` it stops there and reports exactly that (length ``limit``, not ended), in
     fewer steps."""
     features, info = backend.reset(0, plan, seed, **({} if start is None else {"start": start}))
-    optimal = info["shortest_path_length"]
-    success, failed, length, guard = False, False, 0, LoopGuard() if loop_guard else None
-    watch = CycleWatch() if stop_at_cycle and guard is None else None
-    if watch is not None:
-        watch.after_step(info, features, 0)
-    while length < limit:
-        action, _ = policy.act_features(features, plan, guard)
-        result = backend.step(0, action)
-        features, length = result.features, length + 1
-        if result.terminated:
-            success, failed = result.success, not result.success
-            break
-        if watch is not None and watch.after_step(result.info, features, length) is not None:
-            length = limit
-            break
-    return EpisodeResult(success, spl_term(success, optimal, length), length, optimal, failed)
+    episode = Episode(0, info.get("layout", ""), [0, None, seed], policy.tokens(plan)[0], features,
+                      int(info["shortest_path_length"]), policy_guard=LoopGuard() if loop_guard else None)
+    if stop_at_cycle and not loop_guard:
+        episode.watch_cycles(info)
+    rollout = Rollout(backend, limit, 1, 1.0, policy.encoder.feature_dim, np.random.default_rng(0))
+    actor, result = PolicyActor(policy, plan), None
+    while result is None:
+        result = rollout.step([episode], [0], actor)[0]
+    length = limit if episode.cycled else episode.steps
+    return EpisodeResult(result.success, spl_term(result.success, episode.shortest, length), length,
+                         episode.shortest, result.terminated and not result.success)
 
 
 def _load(checkpoint_path: str | Path, episodes: int, stage: int | None, device: str) -> tuple[Policy, int]:
@@ -265,7 +288,7 @@ def _stage_index(policy: Policy, stage: int | None) -> int:
 
 def _training_objects(policy: Policy, config: TrainConfig) -> tuple[str, ...]:
     """The objects the checkpoint trained on (its plan's object when the config names none)."""
-    return resolve_objects(config.objects) if config.objects else (policy.plan.subtasks[0].object,)
+    return resolve_objects(config.task.objects) if config.task.objects else (policy.plan.subtasks[0].object,)
 
 
 def evaluate(checkpoint_path: str | Path, episodes: int = 100, seed: int = 0, layout: str | None = None,
@@ -292,11 +315,11 @@ def evaluate_stages(checkpoint_path: str | Path, stages: Sequence[int | None], e
     loaded once and one backend, so the stages share its feature cache and start sampler."""
     policy, _ = _load(checkpoint_path, episodes, None, device)
     indices = [_stage_index(policy, stage) for stage in stages]
-    config = policy.config.replace(**({"layout": layout} if layout else {}))
+    config = policy.config.replace(**({"task.layout": layout} if layout else {}))
     names = tuple(objects) if objects else _training_objects(policy, config)
-    backend = _evaluation_backend(policy, config.layout, poses)
+    backend = _evaluation_backend(policy, config.task.layout, poses)
     try:
-        return [_evaluate_stage(policy, backend, index, names, episodes, seed, maxtime or config.maxtime, poses,
+        return [_evaluate_stage(policy, backend, index, names, episodes, seed, maxtime or config.task.maxtime, poses,
                                 loop_guard, str(checkpoint_path), every_start) for index in indices]
     finally:
         backend.close()
@@ -407,7 +430,7 @@ def evaluate_grid(checkpoint_path: str | Path, layouts: str | Sequence[str] | No
     _check_plans(plans, stage_index, policy)
     trained_layouts, held_out = training_split(policy.config)
     names = names or trained_layouts
-    limit = maxtime or policy.config.maxtime
+    limit = maxtime or policy.config.task.maxtime
     episodes: list[GridEpisode] = []
     skipped: list[SkippedCell] = []
     for layout_index, layout in enumerate(names):

@@ -15,14 +15,17 @@ stage-1 policy in a generated kitchen) tries something else on a view it has see
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
+from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.feature_history import newest_frame
+from icl_policy_node.core.greedy import masked_argmax
 from icl_policy_node.core.loop_guard import LoopGuard, guard_rows
-from icl_policy_node.training.dqn import DQNLearner
+from icl_policy_node.training.curriculum import Stage
 
 
 @dataclass(frozen=True)
@@ -35,15 +38,33 @@ class StageGuide:
     text: torch.Tensor  # (plans of the stage, hidden): each plan's previous-stage text, encoded once
     view_dim: int  # features of one frame: a loop guard keys on the newest frame of a history stack
 
-    def act(self, learner: DQNLearner, features: np.ndarray, plan_indices: list[int],
-            guards: list[LoopGuard | None]) -> np.ndarray:
+    @torch.inference_mode()
+    def act(self, features: np.ndarray, plan_indices: list[int], guards: list[LoopGuard | None]) -> np.ndarray:
         """The guide's actions for N states of episodes of the stage's ``plan_indices``: greedy, or
         through the episode's loop guard where it has one."""
-        q = learner.q_values_from_text(features, self.text[plan_indices], self.network)
-        actions = np.where(self.allowed, q, -np.inf).argmax(axis=1)
+        image = torch.from_numpy(features).to(self.text.device)
+        q = self.network.q_from_text(image, self.text[plan_indices]).cpu().numpy()
+        actions = masked_argmax(q, self.allowed)
         guard_rows(actions, guards, newest_frame(features, self.view_dim), q, np.flatnonzero(self.allowed).tolist())
         return actions
 
     def hands_over(self, info: dict[str, Any]) -> bool:
         """Whether a step's ``info`` says the previous stage's subtasks are all done."""
         return int(info.get("subtask_index", 0)) >= self.subtasks
+
+
+def load_stage_guide(checkpoint_dir: Path, previous: Stage, tokens: np.ndarray,
+                     q_network: Callable[[int], torch.nn.Module], device: torch.device, view_dim: int) -> StageGuide:
+    """The guide from the ``previous`` stage's checkpoint in ``checkpoint_dir``: its weights in a fresh
+    ``q_network(n_actions)``, its own actions allowed, handing over once its subtasks are done,
+    reading ``tokens`` (row i: the previous stage's text of the stage's plan i, since plan i of every
+    stage is the first subtasks of the same instruction), encoded once: the guide is frozen."""
+    checkpoint = load_checkpoint(checkpoint_dir / f"{previous.name}.pt", map_location=device)
+    network = q_network(checkpoint.n_actions)
+    network.load_state_dict(checkpoint.model_state)
+    network = network.to(device).eval()
+    allowed = np.zeros(checkpoint.n_actions, dtype=bool)
+    allowed[list(previous.action_ids)] = True
+    with torch.inference_mode():
+        text = network.text_features(torch.as_tensor(tokens, device=device))
+    return StageGuide(network, allowed, previous.index + 1, text, view_dim)

@@ -1,6 +1,6 @@
 """A backend whose features are each environment's :class:`FeatureHistory` stack.
 
-:func:`with_feature_history` wraps any :class:`~icl_policy_node.training.trainer.EnvBackend` (the
+:func:`with_feature_history` wraps any :class:`~icl_policy_node.training.backend.EnvBackend` (the
 in-process worlds, the ROS sim) so that ``reset`` and ``step`` return the newest ``frames`` frames'
 features, newest first; with one frame it returns the backend itself, unchanged. The trainer, its
 greedy checks and ``icl evaluate`` wrap their backends with it, so every consumer of features
@@ -9,22 +9,20 @@ greedy checks and ``icl evaluate`` wrap their backends with it, so every consume
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from icl_instruction_node.core.plan import Plan
 
 from icl_policy_node.core.feature_history import FeatureHistory, stacked_dim
-
-if TYPE_CHECKING:  # the trainer imports this module
-    from icl_policy_node.training.trainer import EnvBackend, StepResult
+from icl_policy_node.training.backend import EnvBackend, StepResult
 
 
 class HistoryBackend:
     """``backend`` with each environment's features stacked over its episode's last ``frames`` frames."""
 
-    def __init__(self, backend: "EnvBackend", frames: int) -> None:
+    def __init__(self, backend: EnvBackend, frames: int) -> None:
         self.inner = backend
         self.n_envs = backend.n_envs
         self.feature_dim = stacked_dim(backend.feature_dim, frames)
@@ -42,7 +40,7 @@ class HistoryBackend:
         self.histories[env].reset()
         return self.histories[env].push(features), info
 
-    def step(self, env: int, action: int) -> "StepResult":
+    def step(self, env: int, action: int) -> StepResult:
         """The wrapped step, its features stacked on the environment's history."""
         result = self.inner.step(env, action)
         return dataclasses.replace(result, features=self.histories[env].push(result.features))
@@ -52,6 +50,6 @@ class HistoryBackend:
         self.inner.close()
 
 
-def with_feature_history(backend: "EnvBackend", frames: int) -> "EnvBackend":
+def with_feature_history(backend: EnvBackend, frames: int) -> EnvBackend:
     """``backend`` itself for one frame, else a :class:`HistoryBackend` of ``frames`` frames."""
     return backend if frames == 1 else HistoryBackend(backend, frames)

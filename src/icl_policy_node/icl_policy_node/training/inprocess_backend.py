@@ -24,7 +24,7 @@ from icl_sim_node.core.world import KitchenWorld, Pose, WorldConfig, WorldState
 from icl_policy_node.core.encoders import FrozenEncoder
 from icl_policy_node.core.features import FeatureCache
 from icl_policy_node.core.train_config import TrainConfig
-from icl_policy_node.training.trainer import StepResult
+from icl_policy_node.training.backend import StepResult
 
 
 @dataclasses.dataclass
@@ -61,12 +61,12 @@ class InProcessBackend:
     @classmethod
     def from_config(cls, config: TrainConfig, encoder: FrozenEncoder, start_set: str = "train",
                     n_envs: int | None = None) -> "InProcessBackend":
-        """A backend on ``config.layout`` (others on first use) whose episodes start in ``start_set``."""
+        """A backend on ``config.task.layout`` (others on first use) whose episodes start in ``start_set``."""
         check_start_set(start_set)
-        world = KitchenWorld(WorldConfig(layout=config.layout, image_size=config.image_size, seed=config.seed,
+        world = KitchenWorld(WorldConfig(layout=config.task.layout, image_size=config.task.image_size, seed=config.seed,
                                          render_cache_size=0))
-        sampler = StartSampler(world, config.holdout_fraction)
-        return cls(world, encoder, config.reward, n_envs or config.n_envs, sampler, start_set)
+        sampler = StartSampler(world, config.task.holdout_fraction)
+        return cls(world, encoder, config.reward, n_envs or config.run.n_envs, sampler, start_set)
 
     def _layout_world(self, world: KitchenWorld, sampler: StartSampler) -> LayoutWorld:
         return LayoutWorld(world, FeatureCache(self.encoder),

@@ -24,8 +24,8 @@ EPISODE_FIELDS: tuple[str, ...] = ("episode", "stage", "stage_episode", "object"
 #: The text columns of ``metrics.csv`` (the rest are numbers).
 TEXT_FIELDS: tuple[str, ...] = ("object", "layout")
 #: Columns of ``checks.csv`` (one row per greedy check: after ``stage_episode`` training episodes of
-#: ``stage``, ``episodes`` greedy episodes with frozen weights, ``env_steps`` of them; ``complete`` 0:
-#: stopped early by ``check_early_stop``, and ``greedy_success`` is then its upper bound).
+#: ``stage``, ``episodes`` greedy episodes with frozen weights, ``env_steps`` of them; ``complete``: 1,
+#: every check plays all its episodes).
 CHECK_FIELDS: tuple[str, ...] = ("stage", "stage_episode", "episodes", "greedy_success", "env_steps",
                                  "check_episodes", "wall_time", "complete", "attempt")
 

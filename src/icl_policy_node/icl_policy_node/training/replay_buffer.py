@@ -5,19 +5,13 @@ instruction's token ids, the action, the discounted n-step reward and the discou
 bootstrap term: gamma^k after k steps, or 0 where the episode *terminated* (a time-limit
 truncation is not terminal: its target still bootstraps). :class:`NStepAccumulator` turns each
 environment's 1-step transitions into such n-step ones (n = 1 gives plain DQN transitions).
-:class:`RehearsalMemory` keeps states of finished curriculum stages and the Q-values their
-stage's checked weights gave them, to be kept by later stages (against forgetting).
 """
 from __future__ import annotations
 
 from collections import deque
-from typing import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-
-from icl_common.core.atomic_files import write_atomically
 
 
 @dataclass(frozen=True)
@@ -30,17 +24,6 @@ class Batch:
     rewards: np.ndarray
     next_features: np.ndarray
     discounts: np.ndarray
-
-
-@dataclass(frozen=True)
-class RehearsalBatch:
-    """Kept (state, instruction) rows of earlier stages and the Q-values that stage's checked
-    weights gave them; ``allowed`` marks, per row, the columns of its stage's actions."""
-
-    features: np.ndarray
-    tokens: np.ndarray
-    q_values: np.ndarray  # (rows, widest kept head), float32; unused columns 0
-    allowed: np.ndarray  # (rows, widest kept head), bool
 
 
 class ReplayBuffer:
@@ -86,79 +69,9 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty replay buffer")
         return self._rows(self.rng.integers(0, self.size, size=batch_size))
 
-    def latest(self, count: int) -> Batch:
-        """The ``count`` most recently added transitions (all of them if fewer), oldest first."""
-        count = min(count, self.size)
-        return self._rows((self.position - count + np.arange(count)) % self.capacity)
-
     def _rows(self, index: np.ndarray) -> Batch:
         return Batch(self.features[index], self.tokens[index], self.actions[index], self.rewards[index],
                      self.next_features[index], self.discounts[index])
-
-
-class RehearsalMemory:
-    """What finished stages leave to be rehearsed: their last transitions' (state, instruction)
-    rows and the Q-values the stage's checked weights gave them (:meth:`keep`).
-
-    Replaying them as TD transitions (bootstrapping through a max over actions that the kept,
-    mostly greedy data never tried) made forgetting worse; so later stages keep those Q-values
-    instead, by distillation (:meth:`DQNLearner.distillation_loss`). :meth:`sample` draws each
-    row's stage uniformly, then a row of it. ``save``/``load`` carry the memory over a resumed run.
-    """
-
-    FIELDS = ("features", "tokens", "q_values")
-
-    def __init__(self, seed: int = 0) -> None:
-        self.stages: dict[int, dict[str, np.ndarray]] = {}  # 0-based stage -> FIELDS arrays
-        self.rng = np.random.default_rng(seed)
-
-    def __len__(self) -> int:
-        return sum(len(kept["tokens"]) for kept in self.stages.values())
-
-    def keep(self, stage_index: int, replay: ReplayBuffer, count: int,
-             q_function: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
-        """Keep the states and instructions of the last ``count`` transitions of ``replay`` as stage
-        ``stage_index``'s, with ``q_function(features, tokens)``: its Q-values, NaN where the stage
-        masked an action."""
-        if len(replay) == 0:
-            raise ValueError(f"stage {stage_index + 1} left no transitions to keep")
-        rows = replay.latest(count)
-        self.stages[stage_index] = {"features": rows.features, "tokens": rows.tokens,
-                                    "q_values": np.asarray(q_function(rows.features, rows.tokens), np.float32)}
-
-    def sample(self, size: int) -> RehearsalBatch:
-        """``size`` kept rows, their Q-values padded to the widest kept head; ``allowed`` is False
-        (and the Q-value 0) where the row's stage had no such action or masked it."""
-        if not self.stages:
-            raise ValueError("the rehearsal memory is empty")
-        kept = list(self.stages.values())
-        width = max(stage["q_values"].shape[1] for stage in kept)
-        which = self.rng.integers(0, len(kept), size=size)
-        features, tokens, q_values, allowed = [], [], [], []
-        for position in np.unique(which):
-            stage = kept[position]
-            index = self.rng.integers(0, len(stage["tokens"]), size=int((which == position).sum()))
-            padded = np.pad(stage["q_values"][index], ((0, 0), (0, width - stage["q_values"].shape[1])),
-                            constant_values=np.nan)
-            features.append(stage["features"][index])
-            tokens.append(stage["tokens"][index])
-            q_values.append(np.nan_to_num(padded, nan=0.0))
-            allowed.append(~np.isnan(padded))
-        return RehearsalBatch(*(np.concatenate(parts) for parts in (features, tokens, q_values, allowed)))
-
-    def save(self, path: Path) -> None:
-        """Write the memory to ``path`` (.npz) atomically."""
-        arrays = {f"{index}/{name}": array for index, kept in self.stages.items() for name, array in kept.items()}
-        write_atomically(path, lambda stream: np.savez(stream, **arrays))
-
-    def load(self, path: Path, before_stage: int) -> None:
-        """Read what :meth:`save` wrote, keeping the stages before ``before_stage`` (0-based)."""
-        stages: dict[int, dict[str, np.ndarray]] = {}
-        with np.load(path) as data:
-            for key in data.files:
-                index, name = key.split("/")
-                stages.setdefault(int(index), {})[name] = data[key]
-        self.stages = {index: kept for index, kept in sorted(stages.items()) if index < before_stage}
 
 
 class NStepAccumulator:

@@ -19,35 +19,31 @@ from typing import Any, Sequence
 
 from icl_instruction_node.core.plan import InstructionError
 
-from icl_policy_node.core.checkpoint import CheckpointError, export_policy
 from icl_policy_node.core.devices import DeviceError
-from icl_policy_node.core.train_config import PRESETS, ConfigError, TrainConfig, preset
+from icl_policy_node.core.train_config import FLAT_KEYS, PRESETS, ConfigError, TrainConfig, preset
 from icl_policy_node.training.curriculum import resolve_objects
-from icl_policy_node.core.encoders import EncoderError
-from icl_policy_node.training.training_run import ResumeError, resume_run, start_run
-from icl_policy_node.training.trainer import TrainingError
 
 #: Flags that set one config field each: flag -> (field, type, help).
 FIELD_FLAGS: dict[str, tuple[str, type, str]] = {
-    "--instruction": ("instruction", str, "the instruction to learn (parsed into curriculum stages)"),
-    "--layout": ("layout", str, "world layout (kitchen, galley, island, tiny or gen:SEED)"),
-    "--layouts": ("layouts", str, "training layouts, one drawn per episode: a list like kitchen,gen:0-63 "
+    "--instruction": ("task.instruction", str, "the instruction to learn (parsed into curriculum stages)"),
+    "--layout": ("task.layout", str, "world layout (kitchen, galley, island, tiny or gen:SEED)"),
+    "--layouts": ("task.layouts", str, "training layouts, one drawn per episode: a list like kitchen,gen:0-63 "
                   "(held-out seeds gen:1000-1999 are refused)"),
-    "--instructions": ("instructions", str, "instruction set, one drawn per episode: templates, paper or a "
+    "--instructions": ("task.instructions", str, "instruction set, one drawn per episode: templates, paper or a "
                        "file, one instruction a line (instead of --instruction and --objects)"),
-    "--heldout-pairs": ("heldout_pairs", str, "object:receptacle pairs kept out of training, comma-separated "
+    "--heldout-pairs": ("task.heldout_pairs", str, "object:receptacle pairs kept out of training, comma-separated "
                         "(with --instructions templates the default is six pairs)"),
     "--seed": ("seed", int, "seed of everything (torch, numpy, random, world)"),
-    "--exp-name": ("exp_name", str, "experiment name used in the run folder's name"),
-    "--runs-dir": ("runs_dir", str, "folder that holds the run folders"),
-    "--encoder": ("encoder", str, "frozen visual encoder: sim (default) or resnet18"),
-    "--encoder-weights": ("encoder_weights", str, "weights file of the encoder (required for resnet18)"),
-    "--stage-episodes": ("stage_episodes", int, "episode budget of each stage"),
-    "--maxtime": ("maxtime", int, "step limit of an episode"),
-    "--image-size": ("image_size", int, "camera image side in pixels (128; 224 for resnet18)"),
-    "--epsilon": ("epsilon_start", float, "exploration rate at the start of the first stage "
-                  "(later stages: --set epsilon_restart=...)"),
-    "--device": ("device", str, "where the networks run: auto (a GPU if present), cpu or cuda; "
+    "--exp-name": ("run.exp_name", str, "experiment name used in the run folder's name"),
+    "--runs-dir": ("run.runs_dir", str, "folder that holds the run folders"),
+    "--encoder": ("encoder.name", str, "frozen visual encoder: sim (default) or resnet18"),
+    "--encoder-weights": ("encoder.weights", str, "weights file of the encoder (required for resnet18)"),
+    "--stage-episodes": ("curriculum.stage_episodes", int, "episode budget of each stage"),
+    "--maxtime": ("task.maxtime", int, "step limit of an episode"),
+    "--image-size": ("task.image_size", int, "camera image side in pixels (128; 224 for resnet18)"),
+    "--epsilon": ("exploration.epsilon_start", float, "exploration rate at the start of the first stage "
+                  "(later stages: --set exploration.epsilon_restart=...)"),
+    "--device": ("run.device", str, "where the networks run: auto (a GPU if present), cpu or cuda; "
                  "a resumed run may change it"),
 }
 
@@ -57,7 +53,8 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     defaults = TrainConfig.field_defaults()
     key, separator, value = text.partition("=")
     if not separator or key not in defaults:
-        raise ConfigError(f"--set takes KEY=VALUE with KEY one of: {', '.join(defaults)}; got {text!r}")
+        renamed = f" ({key} is now {FLAT_KEYS[key]})" if key in FLAT_KEYS else ""
+        raise ConfigError(f"--set takes KEY=VALUE with KEY one of: {', '.join(defaults)}; got {text!r:.200}{renamed}")
     default = defaults[key]
     try:
         if isinstance(default, bool):
@@ -68,7 +65,7 @@ def parse_assignment(text: str) -> tuple[str, Any]:
             kind = type(default[0]) if default else str
             return key, tuple(kind(part) for part in value.split(",") if part)
         return key, type(default)(value)
-    except ValueError as error:
+    except (ValueError, OverflowError) as error:
         raise ConfigError(f"bad value for {key}: {value!r} ({error})") from None
 
 
@@ -99,18 +96,37 @@ def asked_changes(args: argparse.Namespace) -> dict[str, Any]:
         if value is not None:
             changes[field] = value
     if args.objects is not None:
-        changes["objects"] = resolve_objects(args.objects)
+        changes["task.objects"] = resolve_objects(args.objects)
     if args.no_curriculum:
-        changes["curriculum"] = False
+        changes["curriculum.enabled"] = False
     changes.update(parse_assignment(text) for text in args.set)
     return changes
 
 
+def check_copy_target(path: str) -> Path:
+    """Where ``--copy-model`` writes, checked before training: a file path in a folder that exists
+    (a folder, or a path in a missing folder, is a :class:`ConfigError`)."""
+    target = Path(path)
+    if target.is_dir():
+        raise ConfigError(f"--copy-model {path!r:.200} is a folder; give the file to write, e.g. {target / 'model.pt'}")
+    if not target.parent.is_dir():
+        raise ConfigError(f"--copy-model {path!r:.200}: folder {str(target.parent)!r:.200} does not exist")
+    return target
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``icl train``; returns 0 when done, 2 for bad input, 1 when training had to stop."""
-    args = build_parser().parse_args(argv)
+    """Run ``icl train``; returns 0 when done, 2 for bad input, 1 when training had to stop, 130 on
+    Ctrl-C (after saving a checkpoint to resume from)."""
+    args = build_parser().parse_args(argv)  # --help and usage errors end here, before torch is imported
+    from icl_policy_node.core.checkpoint import CheckpointError, export_policy
+    from icl_policy_node.core.encoders import EncoderError
+    from icl_policy_node.training.trainer import TrainingError, TrainingInterrupted
+    from icl_policy_node.training.training_run import ResumeError, resume_run, start_run
+
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     try:
+        if args.copy_model:
+            check_copy_target(args.copy_model)
         changes = asked_changes(args)
         if args.resume:
             result = resume_run(Path(args.resume), changes, show_progress=not args.no_progress)
@@ -123,6 +139,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TrainingError as error:
         print(f"icl train: {error}", file=sys.stderr)
         return 1
+    except TrainingInterrupted as interrupt:
+        print(f"icl train: interrupted; checkpoint saved; resume with: icl train --resume {interrupt.run_dir}",
+              file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("icl train: interrupted before training started; nothing to resume", file=sys.stderr)
+        return 130
     if args.copy_model:
         export_policy(result.model_path, args.copy_model)
     print(json.dumps(result.summary(), indent=2))

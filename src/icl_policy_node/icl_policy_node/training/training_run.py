@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +31,8 @@ from icl_policy_node.core.train_config import ConfigError, TrainConfig
 from icl_policy_node.training.curriculum import heldout_pairs, training_layouts, training_plans
 from icl_policy_node.core.encoders import FrozenEncoder, build_encoder, load_encoder
 from icl_policy_node.training.pretrain import PretrainResult, pretrain_sim_encoder, save_encoder
-from icl_policy_node.training.trainer import CurriculumTrainer, EnvBackend, ProgressCallback
+from icl_policy_node.training.backend import EnvBackend
+from icl_policy_node.training.trainer import CurriculumTrainer, ProgressCallback
 from icl_sim_node.core.env import ENV_ID
 from icl_sim_node.core.layouts import get_layout
 from icl_sim_node.core.world import WorldConfig
@@ -38,7 +41,7 @@ LOG = logging.getLogger("icl.train")
 CONFIG_FILE = "config.json"
 SUMMARY_FILE = "summary.json"
 #: Fields a resumed run may change: where it runs, not what it computes.
-RUNTIME_FIELDS: tuple[str, ...] = ("device", "torch_threads")
+RUNTIME_FIELDS: tuple[str, ...] = ("run.device", "run.torch_threads")
 
 #: Builds the environment backend of a run from its config and frozen encoder.
 BackendFactory = Callable[[TrainConfig, FrozenEncoder], EnvBackend]
@@ -72,7 +75,7 @@ class RunResult:
 
 def run_name(config: TrainConfig, unix_time: int | None = None) -> str:
     """``ICLKitchen-v0__<exp_name>__<seed>__<unix time>``."""
-    return f"{ENV_ID}__{config.exp_name}__{config.seed}__{int(time.time()) if unix_time is None else unix_time}"
+    return f"{ENV_ID}__{config.run.exp_name}__{config.seed}__{int(time.time()) if unix_time is None else unix_time}"
 
 
 def vocabulary_for(plan: Plan, config: TrainConfig) -> Vocabulary:
@@ -84,12 +87,12 @@ def vocabulary_for(plan: Plan, config: TrainConfig) -> Vocabulary:
 def prepare_encoder(config: TrainConfig) -> tuple[FrozenEncoder, PretrainResult | None]:
     """The run's frozen encoder: from ``encoder_weights``, or (``sim`` without weights) pretrained now
     on frames of the training layouts (``pretrain_frames`` split across them)."""
-    if config.encoder == "resnet18" or config.encoder_weights:
-        return load_encoder(config.encoder, config.encoder_weights or None), None
+    if config.encoder.name == "resnet18" or config.encoder.weights:
+        return load_encoder(config.encoder.name, config.encoder.weights or None), None
     layouts = training_layouts(config)
-    LOG.info("pretraining the sim encoder on %s (%d frames)", ", ".join(layouts), config.pretrain_frames)
-    result = pretrain_sim_encoder(layouts, config.image_size, config.pretrain_frames, config.pretrain_epochs,
-                                  config.seed, objective=config.pretrain_objective)
+    LOG.info("pretraining the sim encoder on %s (%d frames)", ", ".join(layouts), config.encoder.pretrain_frames)
+    result = pretrain_sim_encoder(layouts, config.task.image_size, config.encoder.pretrain_frames, config.encoder.pretrain_epochs,
+                                  config.seed, objective=config.encoder.pretrain_objective)
     LOG.info("sim encoder: %s", result.summary())
     return build_encoder("sim", result.state_dict), result
 
@@ -105,11 +108,11 @@ def evaluate_every_stage(model_path: Path, config: TrainConfig) -> list[dict[str
     how much of the earlier stages the last one kept."""
     from icl_policy_node.training.evaluate import evaluate_stages  # it builds on the policy and the backend
 
-    if config.final_eval_episodes == 0:
+    if config.run.final_eval_episodes == 0:
         return []
-    n_stages = parse_instruction(config.instruction).n_stages
+    n_stages = parse_instruction(config.task.instruction).n_stages
     keys = ("stage", "stage_text", "episodes", "success_rate", "spl", "mean_length", "per_object")
-    reports = evaluate_stages(model_path, range(1, n_stages + 1), config.final_eval_episodes, device=config.device)
+    reports = evaluate_stages(model_path, range(1, n_stages + 1), config.run.final_eval_episodes, device=config.run.device)
     return [{key: value for key, value in report.to_dict().items() if key in keys} for report in reports]
 
 
@@ -119,9 +122,9 @@ def _run(trainer: CurriculumTrainer, backend: EnvBackend, started: float) -> Run
     finally:
         backend.close()
     model_path = trainer.checkpoint_dir / "model.pt"
-    LOG.info("evaluating every stage's text on the final model (%d episodes each)", trainer.config.final_eval_episodes)
+    LOG.info("evaluating every stage's text on the final model (%d episodes each)", trainer.config.run.final_eval_episodes)
     result = RunResult(trainer.run_dir, model_path, stages, time.perf_counter() - started,
-                       evaluate_every_stage(model_path, trainer.config), trainer.update_precision)
+                       evaluate_every_stage(model_path, trainer.config), trainer.learner.precision)
     write_text_atomically(trainer.run_dir / SUMMARY_FILE, json.dumps(result.summary(), indent=2))
     return result
 
@@ -133,16 +136,16 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     ``heldout_pairs``, :data:`DEFAULT_HELDOUT_PAIRS`; with ``layouts`` that do not include
     ``layout``, ``layout`` becomes the first of them. Held-out pairs are written canonically."""
     changes: dict[str, Any] = {}
-    if config.instructions:
-        changes["objects"] = ()
-        changes["instruction"] = training_plans(parse_instruction(config.instruction), config)[0].text
-    if config.instructions == "templates" and not config.heldout_pairs:
-        changes["heldout_pairs"] = ",".join(map(pair_name, DEFAULT_HELDOUT_PAIRS))
-    elif config.heldout_pairs:
-        changes["heldout_pairs"] = ",".join(map(pair_name, heldout_pairs(config)))
+    if config.task.instructions:
+        changes["task.objects"] = ()
+        changes["task.instruction"] = training_plans(parse_instruction(config.task.instruction), config)[0].text
+    if config.task.instructions == "templates" and not config.task.heldout_pairs:
+        changes["task.heldout_pairs"] = ",".join(map(pair_name, DEFAULT_HELDOUT_PAIRS))
+    elif config.task.heldout_pairs:
+        changes["task.heldout_pairs"] = ",".join(map(pair_name, heldout_pairs(config)))
     layouts = training_layouts(config)
-    if config.layout not in layouts:
-        changes["layout"] = layouts[0]
+    if config.task.layout not in layouts:
+        changes["task.layout"] = layouts[0]
     return config.replace(**changes)
 
 
@@ -153,27 +156,36 @@ def check_config(config: TrainConfig) -> tuple[TrainConfig, Plan]:
     that is a file. A :class:`ConfigError` or :class:`InstructionError` names the problem.
     Returns the :func:`resolve_config` config and its instruction's plan."""
     config = resolve_config(config)
-    plan = parse_instruction(config.instruction)
+    plan = parse_instruction(config.task.instruction)
     try:
         plans = training_plans(plan, config)
     except InstructionError as error:
-        raise ConfigError(f"the training objects {', '.join(config.objects)} cannot stand in for "
+        raise ConfigError(f"the training objects {', '.join(config.task.objects)} cannot stand in for "
                           f"{plan.subtasks[0].object!r} in {plan.model_text!r}: {error}; train on the "
                           "instruction's own object with objects=() (icl train --objects '')") from None
     named = {name for variant in plans for subtask in variant.subtasks for name in subtask.names}
     for layout in training_layouts(config):
         _check_layout(layout, named, config)
-    runs_dir = Path(config.runs_dir)
-    if runs_dir.exists() and not runs_dir.is_dir():
-        raise ConfigError(f"runs folder {str(runs_dir)!r} is not a folder")
+    _check_runs_dir(Path(config.run.runs_dir))
     return config, plan
+
+
+def _check_runs_dir(runs_dir: Path) -> None:
+    """A :class:`ConfigError` unless run folders can be made in ``runs_dir`` (made if missing)."""
+    if runs_dir.exists() and not runs_dir.is_dir():
+        raise ConfigError(f"runs folder {str(runs_dir)!r:.200} is not a folder")
+    try:
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        os.rmdir(tempfile.mkdtemp(prefix=".probe-", dir=runs_dir))
+    except OSError as error:
+        raise ConfigError(f"cannot make run folders in {str(runs_dir)!r:.200}: {error.strerror or error}") from None
 
 
 def _check_layout(layout: str, named: set[str], config: TrainConfig) -> None:
     """A :class:`ConfigError` if ``layout`` cannot be built with the config's world settings or lacks
     one of the ``named`` objects."""
     try:
-        WorldConfig(layout=layout, image_size=config.image_size, seed=config.seed)
+        WorldConfig(layout=layout, image_size=config.task.image_size, seed=config.seed)
         present = get_layout(layout).objects
     except ValueError as error:
         raise ConfigError(str(error)) from None
@@ -186,15 +198,18 @@ def start_run(config: TrainConfig, progress_callback: ProgressCallback | None = 
               backend_factory: BackendFactory = _default_backend, run_dir: Path | None = None) -> RunResult:
     """Parse the instruction, build the encoder, create the run folder and train every stage."""
     started = time.perf_counter()
-    resolve_device(config.device)  # a missing GPU fails before any work
-    torch.set_num_threads(resolve_threads(config.torch_threads))
+    resolve_device(config.run.device)  # a missing GPU fails before any work
+    torch.set_num_threads(resolve_threads(config.run.torch_threads))
     config, plan = check_config(config)
     encoder, pretrained = prepare_encoder(config)
-    run_dir = run_dir or Path(config.runs_dir) / run_name(config)
-    run_dir.mkdir(parents=True, exist_ok=False)
-    (run_dir / CONFIG_FILE).write_text(config.to_json())
+    run_dir = run_dir or Path(config.run.runs_dir) / run_name(config)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=False)
+    except OSError as error:
+        raise ConfigError(f"cannot make the run folder {str(run_dir)!r}: {error.strerror or error}") from None
+    write_text_atomically(run_dir / CONFIG_FILE, config.to_json())
     if pretrained is not None:
-        save_encoder(run_dir / "encoder_sim.pt", pretrained, config.layouts or config.layout)
+        save_encoder(run_dir / "encoder_sim.pt", pretrained, config.task.layouts or config.task.layout)
     backend = backend_factory(config, encoder)
     trainer = CurriculumTrainer(config, plan, backend, encoder, vocabulary_for(plan, config), run_dir,
                                 progress_callback, show_progress)
@@ -216,7 +231,8 @@ def check_same_config(run_dir: Path, asked: dict[str, Any]) -> TrainConfig:
     runtime = {k: asked[k] for k in RUNTIME_FIELDS if k in asked}
     saved = saved.replace(**runtime)
     merged = saved.replace(**asked)
-    differing = {k: (getattr(saved, k), v) for k, v in merged.to_dict().items() if saved.to_dict()[k] != v}
+    before = saved.fields()
+    differing = {k: (before[k], v) for k, v in merged.fields().items() if before[k] != v}
     if differing:
         details = "; ".join(f"{k}: run has {old!r}, asked {new!r}" for k, (old, new) in sorted(differing.items()))
         raise ResumeError(f"cannot resume {str(run_dir)!r} with a different config ({details})")
@@ -232,9 +248,9 @@ def resume_run(run_dir: Path, asked: dict[str, Any] | None = None, progress_call
     latest = run_dir / "checkpoints" / "latest.pt"
     if not latest.is_file():
         raise ResumeError(f"run {str(run_dir)!r} has no checkpoint to resume from ({latest} is missing)")
-    device = resolve_device(config.device)
+    device = resolve_device(config.run.device)
     checkpoint = load_checkpoint(latest, map_location=device)
-    torch.set_num_threads(resolve_threads(config.torch_threads))
+    torch.set_num_threads(resolve_threads(config.run.torch_threads))
     plan = Plan.from_dict(checkpoint.plan)
     encoder = build_encoder(checkpoint.encoder_name, checkpoint.encoder_state)
     backend = backend_factory(config, encoder)

@@ -44,11 +44,16 @@ class ICLKitchenEnv(gymnasium.Env):
     stage, so one model (e.g. SB3's, whose ``set_env`` refuses a changed space) can move from stage
     to stage and from plan to plan; :meth:`action_masks` says which actions the stage offers (ids
     below the stage plan's ``n_actions``, the space of the other mode; sb3-contrib's MaskablePPO
-    reads it). What it changes: the
-    stage's other actions are carried out too, as in the full world (a pick the plan does not make
-    fails the episode), so an agent that ignores the mask faces a harder task than the paper's
-    stage. ``render_mode`` is None (gymnasium's default) or ``"rgb_array"``; the observation holds
-    the frame either way.
+    reads it).
+
+    **A masked action** (one :meth:`action_masks` marks false, in either mode: a Table I stage's
+    head has ids its plan does not use) is accepted and is a no-op: the world does not change, the
+    step is counted toward ``max_steps`` and paid the step penalty, and ``info["masked_action"]``
+    is True (False after every other action; ``info["outcome"]["event"]`` is ``"masked"``). The
+    rule is the episode core's (:class:`TaskEpisode`), so every wrapper of this env agrees. An
+    agent that ignores the mask (SB3's DQN) thus wastes steps, never fails the episode by it.
+    ``render_mode`` is None (gymnasium's default) or ``"rgb_array"``; the observation holds the
+    frame either way.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -142,7 +147,8 @@ class ICLKitchenEnv(gymnasium.Env):
         step = self.episode.step(action)
         assert step.event is not None
         info = self._info(list(step.events))
-        info.update(outcome=step.outcome.to_dict(), task=step.event.to_dict(), is_success=step.event.success)
+        info.update(outcome=step.outcome.to_dict(), task=step.event.to_dict(), is_success=step.event.success,
+                    masked_action=step.masked)
         return self._observation(), float(step.reward), step.terminated, step.truncated, info
 
     def _observation(self) -> dict[str, np.ndarray]:

@@ -25,7 +25,7 @@ from icl_instruction_node.core.plan import Plan
 from icl_sim_node.core.oracle import Oracle
 from icl_sim_node.core.rewards import RewardConfig
 from icl_sim_node.core.tasks import TaskEvent, TaskVerifier, start_state
-from icl_sim_node.core.world import KitchenWorld, Pose, StepOutcome, WorldState, check_action
+from icl_sim_node.core.world import ACTION_NAMES, KitchenWorld, Pose, StepOutcome, WorldState, check_action
 
 #: The split of start poses never depends on a run's seed, so held-out poses stay held out.
 SPLIT_SEED = 12345
@@ -105,6 +105,7 @@ class EpisodeStep:
     steps: int  # actions taken in this episode, this one included
     truncated: bool  # the step limit ended a task that is not done
     events: tuple[str, ...] = ()  # readable task events, e.g. ("completed 0: find bread", "success")
+    masked: bool = False  # the action is masked for the running plan: a no-op (see TaskEpisode)
 
     @property
     def reward(self) -> float:
@@ -123,12 +124,22 @@ class TaskEpisode:
     ``max_steps`` (optional): every step from that many actions on reports ``truncated`` while
     the task is not done (gymnasium's rule; the caller decides to reset). After the task is done
     the world still moves (the sim node keeps driving), but nothing more is verified or paid.
+
+    **Masked actions.** While a task runs, an action the plan does not use (not in its
+    :attr:`~icl_instruction_node.core.plan.Plan.action_ids`, what ``action_masks()`` marks false)
+    is a no-op: the world does not change, the step is counted and paid the step penalty like any
+    other, and the step says ``masked`` (its outcome's event is ``"masked"``). So an agent that
+    ignores the mask (SB3's DQN) loses a step, never the episode. With ``mask_actions=False``
+    every action is carried out as in the full world (the sim node's services: ``/open`` with
+    ``data: false`` closes, though no plan closes anything).
     """
 
     def __init__(self, world: KitchenWorld, reward: RewardConfig | None = None,
-                 sampler: StartSampler | None = None, max_steps: int | None = None) -> None:
+                 sampler: StartSampler | None = None, max_steps: int | None = None,
+                 mask_actions: bool = True) -> None:
         if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1):
             raise ValueError(f"max_steps {max_steps!r} is not allowed; allowed: an int >= 1")
+        self.mask_actions = mask_actions
         self.world = world
         self.reward = reward or RewardConfig()
         self.sampler = sampler or StartSampler(world)
@@ -170,12 +181,23 @@ class TaskEpisode:
         """Carry out one primitive from this episode's state and judge it."""
         action = check_action(action)
         self.world.set_state(self.state)
-        outcome = self.world.step(action)
-        self.state = self.world.state
+        masked = self.is_masked(action)
+        if masked:
+            outcome = StepOutcome(action, "masked", reason=f"action {action} ({ACTION_NAMES[action]}) is masked: the "
+                                                           f"plan uses {', '.join(map(str, self.plan.action_ids))}")
+        else:
+            outcome = self.world.step(action)
+            self.state = self.world.state
         self.steps += 1
         event = self._verifier.update(self.world, outcome) if self._verifier is not None and not self.over else None
         truncated = event is not None and not event.done and self.max_steps is not None and self.steps >= self.max_steps
-        return EpisodeStep(outcome, event, self.steps, truncated, self._events(event))
+        return EpisodeStep(outcome, event, self.steps, truncated, self._events(event), masked)
+
+    def is_masked(self, action: int) -> bool:
+        """Whether ``action`` is a no-op now: masking is on, a task runs, and its plan does not use
+        the action (see the class docstring)."""
+        return (self.mask_actions and self.plan is not None and not self.over
+                and action not in self.plan.action_ids)
 
     def _events(self, event: TaskEvent | None) -> tuple[str, ...]:
         if event is None or self.plan is None:

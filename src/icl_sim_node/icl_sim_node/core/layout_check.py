@@ -23,7 +23,7 @@ from typing import Callable, Iterator
 
 from icl_instruction_node.core.catalogue import PICKABLE, RECEPTACLES, can_hold
 
-from icl_sim_node.core.layouts import HEADING_STEPS, Cell
+from icl_sim_node.core.layout_grid import HEADING_STEPS, Cell
 from icl_sim_node.core.tasks import start_state
 from icl_sim_node.core.world import Action, KitchenWorld, Pose, WorldState
 

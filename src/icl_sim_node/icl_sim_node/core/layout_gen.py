@@ -29,7 +29,7 @@ from typing import Sequence, TypeVar
 
 from icl_instruction_node.core.catalogue import ALL_OBJECTS
 
-from icl_sim_node.core.layouts import FLOOR, FULL_KITCHEN_CONTAINERS, HEADING_STEPS, LEGEND, WALL, Cell, Layout
+from icl_sim_node.core.layout_grid import FLOOR, FULL_KITCHEN_CONTAINERS, HEADING_STEPS, LEGEND, WALL, Cell, Layout
 from icl_sim_node.core.objects import ITEM_SURFACES, ITEMS
 
 #: Interior cells per side of a generated room (its bounding box), both ends included.

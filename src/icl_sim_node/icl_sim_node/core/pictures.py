@@ -14,7 +14,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from icl_sim_node.core.env import ICLKitchenEnv  # noqa: E402
-from icl_sim_node.core.layouts import HEADING_STEPS, WALL  # noqa: E402
+from icl_sim_node.core.layout_grid import HEADING_STEPS, WALL  # noqa: E402
 from icl_sim_node.core.objects import COLOURS, FLOOR_RGBA  # noqa: E402
 from icl_sim_node.core.world import ACTION_NAMES, KitchenWorld, Pose  # noqa: E402
 

@@ -6,17 +6,22 @@ ids to the catalogue's segmentation ids of :mod:`icl_sim_node.core.objects`. Eac
 can show (a door, lit burners, a filled cup, ...) is a body of its own, carrying the object's
 segmentation id, built the first time a frame's looks name it and kept out of sight (at
 ``HIDDEN``) while they do not: unbuilt looks cost no rendering time.
+
+PyBullet itself is imported when a scene first uses it (``pybullet``, a lazy module), not with this
+module: a program that only imports the world (``icl <command> --help``, the parser, the CLI)
+stays quick and prints no PyBullet banner.
 """
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
-from typing import AbstractSet, Mapping
+from types import ModuleType
+from typing import AbstractSet, Any, Mapping
 
 import numpy as np
-import pybullet
 
-from icl_sim_node.core.layouts import WALL, Layout, Rect
+from icl_sim_node.core.layout_grid import WALL, Layout, Rect
 from icl_sim_node.core.objects import (
     BACKGROUND_SEG_ID, CELL_SIZE, FLOOR_RGBA, FRONTED, ROBOT_RGBA, SEG_IDS, WALL_HEIGHT, WALL_RGBA,
     Part, furniture_parts, furniture_state_parts, item_parts, item_state_parts, state_tags,
@@ -39,7 +44,24 @@ Position = tuple[float, float, float]
 #: The look tags of each object in a frame (``world.looks``); objects with none may be left out.
 Looks = Mapping[str, AbstractSet[str]]
 
-_GEOMETRY = {"box": pybullet.GEOM_BOX, "cylinder": pybullet.GEOM_CYLINDER, "sphere": pybullet.GEOM_SPHERE}
+
+class _LazyModule:
+    """A module imported at its first attribute access (``pybullet.connect`` imports PyBullet)."""
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+        self._module: ModuleType | None = None
+
+    def __getattr__(self, attribute: str) -> Any:
+        if self._module is None:
+            self._module = importlib.import_module(self._name)
+        return getattr(self._module, attribute)
+
+
+#: PyBullet, imported when a scene first uses it.
+pybullet: Any = _LazyModule("pybullet")
+#: The geometry names of :class:`~icl_sim_node.core.objects.Part` -> PyBullet's shape constants.
+_GEOMETRY = {"box": "GEOM_BOX", "cylinder": "GEOM_CYLINDER", "sphere": "GEOM_SPHERE"}
 
 
 def cell_centre(cell: tuple[int, int]) -> tuple[float, float]:
@@ -55,7 +77,7 @@ def rect_bounds(rect: Rect) -> tuple[float, float, float, float]:
 
 def _visual_body(client: int, parts: tuple[Part, ...], position: Position) -> int:
     shape = pybullet.createVisualShapeArray(
-        shapeTypes=[_GEOMETRY[p.geometry] for p in parts],
+        shapeTypes=[getattr(pybullet, _GEOMETRY[p.geometry]) for p in parts],
         halfExtents=[list(p.size) if p.geometry == "box" else [0, 0, 0] for p in parts],
         radii=[p.size[0] if p.geometry != "box" else 0 for p in parts],
         lengths=[p.size[1] if p.geometry == "cylinder" else 0 for p in parts],

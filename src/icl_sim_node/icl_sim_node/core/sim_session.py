@@ -84,7 +84,8 @@ class SimSession:
         self.world = world
         self.reward = reward or RewardConfig()
         self.start_set = check_start_set(start_set)
-        self.episode = TaskEpisode(world, self.reward, StartSampler(world))
+        # every action of the world, as its services carry them out (close and switch off too)
+        self.episode = TaskEpisode(world, self.reward, StartSampler(world), mask_actions=False)
         self.step = 0
         self.episode_id = 0
         self.request: TaskRequest | None = None
@@ -155,10 +156,25 @@ class SimSession:
         return self._document("reset")
 
     # --- helpers -------------------------------------------------------------------------
+    def stage_problem(self, stage: int) -> str | None:
+        """Why curriculum stage ``stage`` (the ``task_stage`` parameter) cannot be verified with the
+        plan in force, or None (it can, or there is no plan yet)."""
+        if self.request is None or stage == WHOLE_PLAN:
+            return None
+        plan = self.request.plan
+        if 0 <= stage < plan.n_stages:
+            return None
+        return (f"task_stage {stage} is beyond the plan in force ({plan.text[:80]!r} has {plan.n_stages} "
+                f"subtask{'s' if plan.n_stages > 1 else ''}: task_stage -1..{plan.n_stages - 1})")
+
     def _stage_plan(self) -> Plan | None:
-        """The plan (or its stage) to verify, with its reward in force; None without a plan."""
+        """The plan (or its stage) to verify, with its reward in force; None without a plan. A
+        stage the plan does not have is a ValueError saying so (:meth:`stage_problem`)."""
         if self.request is None:
             return None
+        problem = self.stage_problem(self.stage)
+        if problem is not None:
+            raise ValueError(f"{problem}; no task is verified until task_stage or the plan changes")
         self.episode.reward = self.request.reward or self.reward
         plan = self.request.plan
         return plan if self.stage == WHOLE_PLAN else plan.stage(self.stage)

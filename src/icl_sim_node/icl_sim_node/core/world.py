@@ -25,7 +25,8 @@ from icl_instruction_node.core.catalogue import (
     WATER, WATER_TAP, can_hold, place_relation,
 )
 
-from icl_sim_node.core.layouts import HEADING_STEPS, LAYOUTS, Cell, Layout, get_layout
+from icl_sim_node.core.layout_grid import HEADING_STEPS, Cell, Layout
+from icl_sim_node.core.layouts import LAYOUTS, get_layout
 from icl_sim_node.core.objects import CLOSED, DIRTY, ITEM_RECEPTACLES, ON, SEG_NAMES, SURFACE_HEIGHTS, place_offset
 from icl_sim_node.core.scene import Position, Scene, cell_centre, rect_bounds
 
@@ -178,8 +179,10 @@ def sight(state: WorldState) -> WorldState:
 @dataclass(frozen=True)
 class StepOutcome:
     """What one action did: ``event`` is moved, blocked, turned, picked, placed, opened, closed,
-    switched_on, switched_off, filled, poured, washed or failed (with a ``reason``). ``object`` is
-    what was acted on; ``receptacle`` where it was placed, the pour's target or the sink."""
+    switched_on, switched_off, filled, poured, washed or failed (with a ``reason``), or masked (the
+    episode core's no-op for an action the running plan does not use, with a ``reason``).
+    ``object`` is what was acted on; ``receptacle`` where it was placed, the pour's target or the
+    sink."""
 
     action: int
     event: str

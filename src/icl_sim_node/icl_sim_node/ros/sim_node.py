@@ -10,7 +10,9 @@ events ``/sim/state`` reports). Serves ``/gripper`` (SetBool: true picks up, fal
 I's interactions ``/open`` and ``/toggle`` (SetBool: true opens / switches on, false closes /
 switches off), ``/fill``, ``/pour`` and ``/wash`` (Trigger), each one step of the episode
 (:meth:`SimSession.interact`, docs/ros.md "Interaction services"), and ``/sim/reset`` (Trigger),
-each with a queue of ``SERVICE_QUEUE_DEPTH`` requests. Bad input is logged (throttled, clipped)
+each a :class:`~icl_sim_node.ros.request_queue.QueuedService`: up to ``service_queue_depth``
+requests wait their turn, and one beyond them is answered at once with ``success=false`` and a
+message starting "busy", so every call gets an answer. Bad input is logged (throttled, clipped)
 and ignored; it never stops the node. One warning at start says when other hosts can reach the
 domain (docs/security.md).
 """
@@ -23,15 +25,17 @@ from typing import Any, Sequence
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from icl_common.core import topics
 from icl_common.core.log_text import clip
-from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, SERVICE_QOS, declare_config, run_node, warn_if_domain_open
+from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, declare_config, run_node, warn_if_domain_open
 from icl_sim_node.core.camera_model import (BASE_FRAME, CAMERA_OPTICAL_FRAME, DISTORTION_MODEL, ODOM_FRAME,
                                             camera_info_topic, intrinsics)
 from icl_sim_node.core.sim_config import SimNodeConfig
@@ -39,6 +43,7 @@ from icl_sim_node.core.sim_session import SERVICE_ACTIONS, SimSession, takes_boo
 from icl_sim_node.core.sim_state import SimState
 from icl_sim_node.core.twist_motion import TwistIntegrator, check_twist, discrete_primitive, planar_pose, yaw_quaternion
 from icl_sim_node.core.world import KitchenWorld, WorldConfig
+from icl_sim_node.ros.request_queue import QueuedService
 
 #: Seconds between two log lines of the same kind of bad input.
 LOG_THROTTLE_S = 1.0
@@ -51,6 +56,7 @@ class SimNode(Node):
         super().__init__("icl_sim", context=context)
         warn_if_domain_open(self)
         self.config = declare_config(self, SimNodeConfig, on_change=self._on_config)
+        self.add_on_set_parameters_callback(self._check_task_stage)
         world = KitchenWorld(WorldConfig(layout=self.config.layout, image_size=self.config.image_size, seed=self.config.seed))
         self.session = SimSession(world, self.config.reward, self.config.start_set, self.config.seed)
         self._last_stamp_ns = 0
@@ -62,9 +68,10 @@ class SimNode(Node):
         self._state_pub = self.create_publisher(String, self.config.state_topic, LATCHED_QOS)
         self.create_subscription(Twist, self.config.cmd_vel_topic, self._on_cmd_vel, COMMAND_QOS)
         self.create_subscription(String, self.config.stages_topic, self._on_plan, LATCHED_QOS)
-        for service, (name, service_type) in interaction_services(self.config.gripper_service).items():
-            self.create_service(service_type, name, partial(self._on_interaction, service), qos_profile=SERVICE_QOS)
-        self.create_service(Trigger, self.config.reset_service, self._on_reset, qos_profile=SERVICE_QOS)
+        depth = self.config.service_queue_depth
+        self.services_queued = [QueuedService(self, service_type, name, partial(self._on_interaction, service), depth)
+                                for service, (name, service_type) in interaction_services(self.config.gripper_service).items()]
+        self.services_queued.append(QueuedService(self, Trigger, self.config.reset_service, self._on_reset, depth))
         self._integrator = TwistIntegrator(command_timeout_s=self.config.command_timeout_s)
         if self.config.motion_mode == "continuous":
             self._last_tick = time.monotonic()
@@ -128,12 +135,27 @@ class SimNode(Node):
         self.config = config
         self.session.start_set, self.session.reward = config.start_set, config.reward
 
+    def _check_task_stage(self, changed: list[Parameter]) -> SetParametersResult:
+        """Refuse a ``task_stage`` beyond the plan in force, with the reason (the range refuses one
+        beyond every plan; a later, shorter plan is refused with a logged ``plan_error``)."""
+        session = getattr(self, "session", None)  # None while the node is being built
+        for parameter in changed:
+            if parameter.name == "task_stage" and isinstance(parameter.value, int) and session is not None:
+                problem = session.stage_problem(parameter.value)
+                if problem is not None:
+                    return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         seed, stage = self.config.seed, self.config.task_stage
         new_seed = seed if seed != self._seed_in_use else None  # same seed: the episode sequence goes on
         self._seed_in_use = seed
         stamp = self._next_stamp()
         document = self.session.reset(seed=new_seed, stage=stage, stamp=stamp)
+        if document.error:
+            self.get_logger().error(f"{self.resolve_service_name(self.config.reset_service)}: episode "
+                                    f"{document.episode} has no task: {clip(document.error)}",
+                                    throttle_duration_sec=LOG_THROTTLE_S)
         self._publish(document, stamp)
         response.success = True
         response.message = f"episode {document.episode} started at {document.ground_truth['pose']}" + (
