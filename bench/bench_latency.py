@@ -225,9 +225,9 @@ def run_cases(args: argparse.Namespace, policy: Policy, frames: list[np.ndarray]
         budget = round(cases["in_process"]["p95_ms"] + cases["echo"]["p95_ms"] + NODE_ALLOWANCE_MS, 3)
         runs.append({"run": run + 1, "load_average_1min": load, **cases, "budget_ms": budget,
                      "within_budget": cases["dds"]["p95_ms"] <= budget})
-        print(f"run {run + 1}: load {load}; " + "; ".join(f"{case} p50 {cases[case]['p50_ms']} p95 {cases[case]['p95_ms']}"
-                                                       for case in ("in_process", *CASES))
-              + f"; budget {budget}", file=sys.stderr)
+        figures = "; ".join(f"{case} p50 {cases[case]['p50_ms']} p95 {cases[case]['p95_ms']}"
+                            for case in ("in_process", *CASES))
+        print(f"run {run + 1}: load {load}; {figures}; budget {budget}", file=sys.stderr)
     return runs
 
 
@@ -263,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "benchmark": "latency",
         "what": "camera frame published -> command received (Twist or /gripper request), ms",
-        "checkpoint": str(args.checkpoint), "image_size": policy.config.task.image_size, "encoder": policy.config.encoder.name,
+        "checkpoint": str(args.checkpoint), "image_size": policy.config.task.image_size,
+        "encoder": policy.config.encoder.name,
         "frames": args.frames, "warmup": args.warmup, "seed": args.seed, "torch_threads": args.torch_threads,
         "node_allowance_ms": NODE_ALLOWANCE_MS,
         "median_run": median["run"],

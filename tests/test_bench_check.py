@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import textwrap
 from pathlib import Path
 
@@ -74,7 +73,7 @@ def test_a_planted_delay_fails_the_check_naming_the_figures(checkout: Path, caps
     status, out, err = check(capsys, checkout)
     assert status == 1
     assert (checkout / "runs.txt").read_text() == "run\n" * bench.CHECK_ATTEMPTS, "a failure is measured again"
-    assert "WORSE sleeps: a 20 ms call / the same call, unchanged: ratio 1" in out
+    assert "WORSE sleeps: a 20 ms call / the same call, unchanged: ratio " in out and "worse (lower is better)" in out
     assert "WORSE sleeps: calls/s / the same call, unchanged" in out and "(higher is better)" in out
     assert ("icl bench check: 2 ratio(s) got worse by more than 50%: sleeps: a 20 ms call / the same call, "
             "unchanged; sleeps: calls/s / the same call, unchanged\n") in err
@@ -158,8 +157,8 @@ def test_a_delay_planted_in_the_policy_node_fails_the_latency_check(tmp_path: Pa
     monkeypatch.setitem(bench.QUICK_CHECKS, "latency", ("--runs", "1", "--frames", "50", "--warmup", "10"))
     rows = bench.check(bench.DEFAULT_ROOT, ["latency"])
     worse = {row.figure for row in rows if not row.ok}
-    assert "frame -> command over DDS, sim mode, p95 / Policy.act in one process, p95" in worse, [r.line() for r in rows]
-    assert "frame -> command over DDS, camera mode, p95 / bare rclpy Image -> Twist echo, p95" in worse
+    lines = [row.line() for row in rows]
+    assert "frame -> command over DDS, sim mode, p95 / Policy.act in one process, p95" in worse, lines
+    assert "frame -> command over DDS, camera mode, p95 / bare rclpy Image -> Twist echo, p95" in worse, lines
     committed = json.loads(bench.result_path(bench.DEFAULT_ROOT, "latency").read_text())
     assert all(row.committed == bench.headline_ratios(committed)[row.figure][0] for row in rows)
-    assert sys.executable  # the check ran the benchmark with this interpreter

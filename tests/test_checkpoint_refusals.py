@@ -17,7 +17,8 @@ import pytest
 import torch
 
 from icl_policy_node.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from icl_policy_node.core.policy import MAX_POLICY_PARAMETERS, Policy
+from icl_policy_node.core.model import MAX_WEIGHTS
+from icl_policy_node.core.policy import Policy
 from icl_policy_node.core.policy_loader import CheckpointWatcher
 from icl_policy_node.ros.shipped_checkpoint import shipped_checkpoint_path
 
@@ -47,8 +48,7 @@ def test_a_config_with_layers_the_weights_lack_is_refused_naming_the_first_misma
 def test_a_config_beyond_the_parameter_bound_is_refused_before_it_is_built(tmp_path, shipped) -> None:
     path = crafted(tmp_path, with_layers(shipped, (8192,) * 8))  # within the config's bounds: ~470 M parameters
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    with pytest.raises(CheckpointError, match=rf"asks for an MDQN of [\d,]+ parameters; a policy has at most "
-                                              rf"{MAX_POLICY_PARAMETERS:,}"):
+    with pytest.raises(CheckpointError, match=rf"asks for an MDQN of [\d,]+ weights \(.*\); at most {MAX_WEIGHTS:,}"):
         Policy.from_checkpoint(path)
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
     assert grown_mb < 200, f"the refusal allocated {grown_mb:.0f} MB"

@@ -116,3 +116,16 @@ def test_every_start_plays_each_object_once_from_each_start_pose_of_the_set(
     assert {name: row["episodes"] for name, row in report.per_object.items()} == {
         name: sum(1 for played, _ in expected if played == name) for name in ("bread", "vase")}
     assert "every one of the train poses" in report.table()
+
+
+def test_the_report_header_names_every_object_it_evaluated() -> None:
+    row = {"episodes": 2, "success_rate": 0.5, "spl": 0.4, "failure_rate": 0.0}
+    report = evaluate_module.EvaluationReport("model.pt", "kitchen", "heldout", 4,
+                                              "find the bowl, take it, go to the fridge, and place the bowl inside",
+                                              6, 0.5, 0.4, 30.0, 12.0, 0.0,
+                                              {"bowl": row, "bread": row, "vase": row})
+    assert report.table().splitlines()[1] == ("stage 4: find the <object>, take it, go to the fridge, and place the "
+                                              "<object> inside (<object>: bowl, bread, vase)")
+    alone = evaluate_module.EvaluationReport("model.pt", "kitchen", "heldout", 1, "find the bread", 2, 0.5, 0.4,
+                                             30.0, 12.0, 0.0, {"bread": row})
+    assert alone.table().splitlines()[1] == "stage 1: find the bread"

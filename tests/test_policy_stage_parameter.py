@@ -91,8 +91,8 @@ def test_ros2_param_set_of_a_stage_out_of_range_says_why(ros_domain: int) -> Non
 
     with NodeProcess("policy_node", ros_domain) as policy:
         refused = ros2_param_set("99")
-        assert "Setting parameter failed: Parameter stage out of range. Min: -16, Max: 15, value: 99" in refused.stderr, (
-            refused.stdout + refused.stderr)
+        expected = "Setting parameter failed: Parameter stage out of range. Min: -16, Max: 15, value: 99"
+        assert expected in refused.stderr, refused.stdout + refused.stderr
         accepted = ros2_param_set("0")
         assert accepted.stdout == "Set parameter successful: stage takes effect with the next plan on stages_topic\n", (
             accepted.stderr)

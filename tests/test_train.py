@@ -18,7 +18,7 @@ from icl_policy_node.core.checkpoint import load_checkpoint
 from icl_policy_node.core.train_config import FLAT_KEYS, ConfigError, TrainConfig
 from icl_policy_node.training.checks import GreedyCheck
 from icl_policy_node.training.curriculum import Stage, SuccessWindow, build_stages, epsilon_at, passes, resolve_objects
-from icl_policy_node.training.dqn import DQNLearner
+from icl_policy_node.training.dqn import DQNLearner, NetworkActor
 from icl_policy_node.training.rollout import Rollout
 from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.training_run import start_run
@@ -211,6 +211,9 @@ def test_objects_by_name_or_count() -> None:
     (["--instructions", "/dev/zero"], "instructions"),
     (["--copy-model", "/nonexistent/dir/model.pt"], "does not exist"),
     (["--copy-model", "/tmp"], "is a folder"),
+    (["--set", "model.hidden_sizes=8192,8192,8192"], "; at most 20,000,000"),
+    (["--set", "model.history_frames=8", "--set", "dqn.replay_capacity=2000000", "--encoder", "resnet18",
+      "--encoder-weights", "/no/such/file.pth"], "GiB; at most 8 GiB"),
     (["--encoder", "resnet18"], "encoder 'resnet18' needs weights"),
     (["--encoder", "resnet18", "--encoder-weights", "/no/such/file.pth"], "does not exist"),
     (["--encoder", "resnet18", "--image-size-typo"], None),
@@ -332,7 +335,8 @@ def test_greedy_checks_feed_the_replay_buffer(tmp_path: Path, encoder_file: Path
     in_check, seen = flag_greedy_checks(monkeypatch), []
 
     def step(self: Rollout, *args: Any, **kwargs: Any) -> dict:
-        seen.append((in_check[0], (args[4] if len(args) > 4 else kwargs.get("replay")) is not None))
+        if isinstance(args[2], NetworkActor):  # the trainer's steps (not the final model's evaluation)
+            seen.append((in_check[0], (args[4] if len(args) > 4 else kwargs.get("replay")) is not None))
         return honest_step(self, *args, **kwargs)
 
     monkeypatch.setattr(Rollout, "step", step)
@@ -356,7 +360,8 @@ def test_target_after_check_acts_online_until_a_check_reaches_the_level_then_a_t
         return next(rates), 0, 0, []
 
     def watched_step(self: Rollout, episodes: list, envs: list, actor: Any, *args: Any) -> object:
-        acting.append(actor.network is actor.learner.target)
+        if isinstance(actor, NetworkActor):  # the trainer's steps (not the final model's evaluation)
+            acting.append(actor.network is actor.learner.target)
         return honest_step(self, episodes, envs, actor, *args)
 
     monkeypatch.setattr(GreedyCheck, "run", scripted_check)
@@ -681,3 +686,29 @@ def test_train_help_imports_neither_torch_nor_pybullet() -> None:
     assert done.returncode == 0, done.stderr
     assert "--set KEY=VALUE" in done.stdout and "pybullet build time" not in done.stdout + done.stderr
     assert done.stdout.splitlines()[-1] == "False False"
+
+
+@pytest.mark.slow
+def test_updates_from_the_first_step_train_without_error(tmp_path: Path, encoder_file: Path) -> None:
+    """``optimisation.learning_starts=0`` with one update a step: the first update waits for the first
+    transition instead of sampling an empty buffer."""
+    config = tiny_config(tmp_path, encoder_file, **{"task.instruction": "find the bread", "curriculum.stage_episodes": 12,
+                                                   "optimisation.learning_starts": 0,
+                                                   "optimisation.updates_per_step": 1.0})
+    (stage,) = start_run(config, show_progress=False).stages
+    assert stage["episodes"] == 12
+
+
+@pytest.mark.parametrize("key", sorted(k for k, v in TrainConfig.field_defaults().items()
+                                       if isinstance(v, (int, float)) and not isinstance(v, bool)))
+def test_every_number_of_the_config_refuses_what_is_outside_its_range_in_one_clear_error(key: str) -> None:
+    """``--set KEY=VALUE`` with NaN, infinities, huge, negative and non-numbers: a ConfigError naming
+    the field, or (a value inside the field's bounds) a config that holds it; never anything else."""
+    for text in ("nan", "inf", "-inf", "1e300", "-1e300", "-1", "10" * 40, "many", ""):
+        try:
+            config = TrainConfig().replace(**dict([train_cli.parse_assignment(f"{key}={text}")]))
+        except ConfigError as error:
+            assert key.rpartition(".")[2] in str(error), (key, text, str(error))
+            continue
+        value = config.fields()[key]
+        assert value == value and abs(value) < 1e12, (key, text, value)  # accepted only when finite and sane

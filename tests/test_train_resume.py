@@ -11,7 +11,7 @@ from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.training_run import ResumeError, resume_run, start_run
 from policy_fixtures import tiny_config
 
-pytestmark = pytest.mark.slow  # every test trains
+
 
 
 class Killed(Exception):
@@ -26,6 +26,7 @@ def kill_after(episodes: int):
     return callback
 
 
+@pytest.mark.slow  # it trains
 @pytest.mark.parametrize("guide_fraction", [0.0, 0.5])  # 0.5: the resumed stage 2 reloads its guide
 def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file: Path, guide_fraction: float) -> None:
     config = tiny_config(tmp_path, encoder_file, **{"run.checkpoint_every": 10, "exploration.guide_fraction": guide_fraction})
@@ -49,6 +50,7 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path: Path, encoder_file:
     assert (sum(guided) > 0) == (guide_fraction > 0)
 
 
+@pytest.mark.slow  # it trains
 def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     config = tiny_config(tmp_path, encoder_file, **{"task.instruction": "find the bread", "curriculum.stage_episodes": 20})
@@ -61,6 +63,7 @@ def test_resume_with_a_different_config_is_refused(tmp_path: Path, encoder_file:
         resume_run(tmp_path / "nothing-here", show_progress=False)
 
 
+@pytest.mark.slow  # it trains
 def test_resume_may_change_the_device_and_loads_with_map_location(tmp_path: Path, encoder_file: Path,
                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     import torch
@@ -85,6 +88,7 @@ def test_resume_may_change_the_device_and_loads_with_map_location(tmp_path: Path
     assert all(value.device.type == "cpu" for value in load_checkpoint(result.model_path).model_state.values())
 
 
+@pytest.mark.slow  # it trains
 def test_ctrl_c_saves_a_checkpoint_says_how_to_resume_and_exits_130(tmp_path: Path, encoder_file: Path) -> None:
     """``icl train`` as a user runs it: SIGINT in the middle of a stage leaves ``latest.pt`` at the
     interrupt (not the last periodic save), one line naming the resume command, exit 130, and a run
@@ -126,3 +130,20 @@ def test_ctrl_c_saves_a_checkpoint_says_how_to_resume_and_exits_130(tmp_path: Pa
 
     episodes = json.loads(saved.training_state["progress"])["episodes"]
     assert episodes > 0 and episodes >= len(read_metrics(run_dir / "metrics.csv")) - 2  # saved at the interrupt
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{not json", "is not a config this trainer can resume"),
+    ('{"seed": "one"}', "seed must be an int"),
+    ('{"task": {"maxtime": "long"}}', "maxtime has the wrong type"),
+    ('{"task": 7}', "must be an object"),
+    ("[" * 100_000 + "]" * 100_000, "is not a config this trainer can resume"),
+])
+def test_a_run_folder_whose_config_is_broken_is_refused_in_one_line(tmp_path: Path, text: str, message: str,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "config.json").write_text(text)
+    assert train_cli.main(["--resume", str(run_dir), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err

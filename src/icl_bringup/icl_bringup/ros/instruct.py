@@ -4,8 +4,9 @@ Waits (spinning, no sleeps) until an instruction node is matched on ``/instructi
 two reply topics, publishes once, then waits for the plan whose ``text`` is this instruction or
 the error about it. Matched means that this publisher has matched every subscription of
 ``/instruction`` the graph shows, among them one of the node that publishes the plans: another
-subscriber (a recorder) matched first is not enough, or the instruction could go to it alone. ``--namespace /r1`` talks to the graph of a robot started in that namespace
-(``--ros-args -r __ns:=/r1``): relative topic names resolve under it, as the nodes' own do.
+subscriber (a recorder) matched first is not enough, or the instruction could go to it alone.
+``--namespace /r1`` talks to the graph of a robot started in that namespace (``--ros-args -r
+__ns:=/r1``): relative topic names resolve under it, as the nodes' own do.
 Exit codes: 0 plan printed, 1 the node rejected the instruction (message on stderr), 2 bad
 arguments, 3 no instruction node answered within ``--timeout`` seconds.
 """
@@ -21,6 +22,7 @@ from typing import Callable, Sequence
 from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.qos import DurabilityPolicy
+from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
@@ -34,6 +36,8 @@ from icl_instruction_node.ros.instruction_node import InstructionNodeConfig
 
 EXIT_REJECTED = 1
 EXIT_NO_ANSWER = 3
+#: The node name the graph gives an endpoint before discovery has told its node's name.
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 
 
 @dataclass
@@ -142,15 +146,22 @@ class InstructClient(ContextNode):
         if self.plans.get_publisher_count() == 0 or self.errors.get_publisher_count() == 0:
             return False
         instruction_topic, stages_topic, _ = self.topics
-        answering = {(info.node_namespace, info.node_name) for info in self.node.get_publishers_info_by_topic(stages_topic)}
-        readers = [info for info in self.node.get_subscriptions_info_by_topic(instruction_topic)
+        answering = {_node_of(info) for info in self.node.get_publishers_info_by_topic(stages_topic)}
+        readers = [_node_of(info) for info in self.node.get_subscriptions_info_by_topic(instruction_topic)
                    if info.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL]  # never matches our writer
-        return (any((info.node_namespace, info.node_name) in answering for info in readers)
+        return (None not in readers and any(reader in answering for reader in readers)
                 and self.publisher.get_subscription_count() >= len(readers))
 
     def answered(self) -> bool:
         """True once the plan of, or the error about, our instruction has arrived."""
         return self.reply.plan is not None or self.reply.error is not None
+
+
+def _node_of(info: TopicEndpointInfo) -> tuple[str, str] | None:
+    """(namespace, name) of an endpoint's node; None while discovery has not told its name yet."""
+    if info.node_name == UNKNOWN_NODE_NAME:
+        return None
+    return info.node_namespace, info.node_name
 
 
 def main(argv: Sequence[str] | None = None) -> int:

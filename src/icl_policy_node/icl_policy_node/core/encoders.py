@@ -158,6 +158,10 @@ class FrozenEncoder:
         return self.network.state_dict()
 
 
+#: Image features each encoder makes, by name.
+ENCODER_FEATURES: dict[str, int] = {"resnet18": ResNet18.feature_dim, "sim": SimCNN.feature_dim}
+
+
 def make_network(name: str) -> nn.Module:
     """An untrained encoder network by name."""
     if name == "resnet18":

@@ -210,9 +210,41 @@ def split_distinct_states(states: torch.Tensor,
     return first[order], int(in_s.sum()), int(groups[0].sum()), position[inverse]
 
 
+#: Most weights an MDQN may have: 20 M float32 are 80 MB, and training keeps four times that (the
+#: target and Adam's two moments). A config or checkpoint asking for more is refused before anything
+#: is allocated.
+MAX_WEIGHTS = 20_000_000
+
+
+class ModelSizeError(ValueError):
+    """An MDQN that would not fit the machine; the message says how large it would be."""
+
+
+def weight_count(feature_dim: int, vocab_size: int, embedding_dim: int, n_actions: int, lstm_hidden: int,
+                 hidden_sizes: Sequence[int]) -> int:
+    """The number of weights of the MDQN of these sizes (what :func:`build_q_network` would make)."""
+    count = vocab_size * embedding_dim + 4 * lstm_hidden * (embedding_dim + lstm_hidden + 2)
+    width = feature_dim + lstm_hidden
+    for size in hidden_sizes:
+        count, width = count + (width + 1) * size, size
+    return count + (width + 1) * (1 + n_actions)
+
+
+def check_model_size(feature_dim: int, vocab_size: int, embedding_dim: int, n_actions: int, lstm_hidden: int,
+                     hidden_sizes: Sequence[int]) -> None:
+    """A :class:`ModelSizeError` for an MDQN of more than :data:`MAX_WEIGHTS` weights."""
+    count = weight_count(feature_dim, vocab_size, embedding_dim, n_actions, lstm_hidden, hidden_sizes)
+    if count > MAX_WEIGHTS:
+        raise ModelSizeError(f"an MDQN of {count:,} weights (lstm_hidden {lstm_hidden}, hidden_sizes "
+                             f"{tuple(hidden_sizes)!r:.80}, {feature_dim} image features); at most {MAX_WEIGHTS:,}")
+
+
 def build_q_network(feature_dim: int, embedding_matrix: np.ndarray, n_actions: int,
                     lstm_hidden: int = 64, hidden_sizes: Sequence[int] = (640, 512, 256)) -> MultimodalQNetwork:
-    """The one factory for online and target networks (same architecture, fresh weights)."""
+    """The one factory for online and target networks (same architecture, fresh weights); one larger
+    than :data:`MAX_WEIGHTS` is a :class:`ModelSizeError`, before anything is allocated."""
+    check_model_size(feature_dim, embedding_matrix.shape[0], embedding_matrix.shape[1], n_actions, lstm_hidden,
+                     hidden_sizes)
     return MultimodalQNetwork(feature_dim, embedding_matrix, n_actions, lstm_hidden, tuple(hidden_sizes))
 
 

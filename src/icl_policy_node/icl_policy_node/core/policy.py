@@ -8,7 +8,7 @@ The encoder and the network run on ``device`` (``auto``: a GPU when there is one
 reads several frames (``history_frames`` > 1) acts on an episode's
 :class:`~icl_policy_node.core.feature_history.FeatureHistory`: ``act(image, plan, history=h)``
 with one history per episode. A checkpoint whose config describes another MDQN than its weights
-(or one over :data:`MAX_POLICY_PARAMETERS`) is refused before the network is built.
+(or one over :data:`~icl_policy_node.core.model.MAX_WEIGHTS`) is refused before the network is built.
 
 A frame's path is kept short (docs/ros.md, "Latency"): the LSTM's text features depend only on the
 plan's model text and the weights, so they are computed once per text (the newest
@@ -32,12 +32,10 @@ from icl_policy_node.core.encoders import EncoderError, build_encoder, images_to
 from icl_policy_node.core.greedy import masked_argmax
 from icl_policy_node.core.feature_history import FeatureHistory, newest_frame, stacked_dim
 from icl_policy_node.core.loop_guard import LoopGuard
-from icl_policy_node.core.model import TextEncodings, build_q_network
+from icl_policy_node.core.model import ModelSizeError, TextEncodings, build_q_network
 
 #: How many plan texts' LSTM features a policy keeps (plans arrive from anyone on the domain).
 TEXT_CACHE_SIZE = 64
-#: The largest MDQN a checkpoint may describe (the shipped one has about 0.8 million parameters).
-MAX_POLICY_PARAMETERS = 100_000_000
 
 
 class Policy:
@@ -59,8 +57,11 @@ class Policy:
         embedding = np.zeros((len(self.vocabulary), 50), np.float32)
         build = lambda: build_q_network(self.input_dim, embedding, checkpoint.n_actions,  # noqa: E731
                                         self.config.model.lstm_hidden, self.config.model.hidden_sizes)
-        with torch.device("meta"):  # the shapes the config asks for, without allocating them
-            _check_network_fits(build(), checkpoint.model_state)
+        try:
+            with torch.device("meta"):  # the shapes the config asks for, without allocating them
+                _check_network_fits(build(), checkpoint.model_state)
+        except ModelSizeError as error:
+            raise CheckpointError(f"checkpoint config asks for {error}") from None
         self.network = build()
         try:
             self.network.load_state_dict(checkpoint.model_state)
@@ -144,13 +145,8 @@ class Policy:
 
 def _check_network_fits(network: torch.nn.Module, weights: dict[str, torch.Tensor]) -> None:
     """A :class:`CheckpointError` unless the MDQN the checkpoint's config describes (``network``, on
-    the meta device) has at most :data:`MAX_POLICY_PARAMETERS` parameters and exactly the
-    checkpoint's weights, by name and shape: a config that asks for layers its weights do not have
-    is refused before anything that size is allocated."""
-    count = sum(parameter.numel() for parameter in network.parameters())
-    if count > MAX_POLICY_PARAMETERS:
-        raise CheckpointError(f"checkpoint config asks for an MDQN of {count:,} parameters; a policy has at most "
-                              f"{MAX_POLICY_PARAMETERS:,} ({MAX_POLICY_PARAMETERS * 4 / 2**30:.0f} GiB of float32)")
+    the meta device) has exactly the checkpoint's weights, by name and shape: a config that asks for
+    layers its weights do not have is refused before anything that size is allocated."""
     expected = {name: tuple(tensor.shape) for name, tensor in network.state_dict().items()}
     found = {name: tuple(tensor.shape) for name, tensor in weights.items()}
     for name, shape in expected.items():

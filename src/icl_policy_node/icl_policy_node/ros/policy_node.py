@@ -205,7 +205,7 @@ class PolicyNode(Node):
                                       policy.config.task.image_size if policy is not None else None)
         except FrameError as error:
             self.skipped_frames += 1
-            self.get_logger().warning(f"skipped frame ({self.skipped_frames} so far): {error}",
+            self.get_logger().warning(f"skipped frame ({self.skipped_frames} so far): {clip(str(error))}",
                                       throttle_duration_sec=1.0)
             return
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
@@ -267,7 +267,7 @@ class PolicyNode(Node):
             action = self._guarded(frame, action, q_values)
             command = command_for_action(action)
         except ValueError as error:  # a model of another camera size, a stage it was not trained for
-            self.get_logger().error(f"the policy cannot act: {error}; waiting for another checkpoint or plan",
+            self.get_logger().error(f"the policy cannot act: {clip(str(error))}; waiting for another checkpoint or plan",
                                     throttle_duration_sec=5.0)
             return  # the frame is kept for the next checkpoint or plan
         self._send(command)

@@ -37,6 +37,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from icl_common.core import topics
+from icl_common.core.log_text import clip
 from icl_common.core.parameters import check_bounds, parameter
 from icl_instruction_node.core.plan import Plan
 from icl_common.ros.nodes import COMMAND_QOS, LATCHED_QOS, SUBSCRIPTION_QOS_CHOICES, MatchingSubscription
@@ -120,7 +121,7 @@ class RosBackend:
             state = SimState.from_json(msg.data)
         except SimStateError as error:
             state = self.node.resolve_topic_name(self.config.state_topic)
-            self.node.get_logger().error(f"ignoring {state}: {error}", throttle_duration_sec=2.0)
+            self.node.get_logger().error(f"ignoring {state}: {clip(str(error))}", throttle_duration_sec=2.0)
             return
         with self._changed:
             if self._state is not None and state.step <= self._state.step:
@@ -137,7 +138,7 @@ class RosBackend:
         try:
             image = image_from_fields(msg.encoding, msg.height, msg.width, msg.step, msg.data, self.image_size)
         except FrameError as error:
-            self.node.get_logger().warning(f"skipped frame: {error}", throttle_duration_sec=2.0)
+            self.node.get_logger().warning(f"skipped frame: {clip(str(error))}", throttle_duration_sec=2.0)
             return
         with self._changed:
             pair = self._pairing.add_frame((msg.header.stamp.sec, msg.header.stamp.nanosec), image)

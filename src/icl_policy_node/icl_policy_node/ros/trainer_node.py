@@ -25,6 +25,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from icl_common.core import topics
+from icl_common.core.log_text import clip
 from icl_common.core.parameters import parameter
 from icl_instruction_node.core.plan import InstructionError, Plan
 from icl_common.ros.nodes import LATCHED_QOS, declare_config, run_node
@@ -122,7 +123,8 @@ class TrainerNode(Node):
         try:
             self._plan_text = Plan.from_json(msg.data).text
         except InstructionError as error:
-            self.get_logger().error(f"ignoring plan on {self.resolve_topic_name(self.config.stages_topic)}: {error}")
+            self.get_logger().error(f"ignoring plan on {self.resolve_topic_name(self.config.stages_topic)}: "
+                                   f"{clip(str(error))}")
             return
         self._plan_arrived.set()
 
@@ -167,7 +169,7 @@ class TrainerNode(Node):
             self.exit_code = EXIT_INTERRUPTED
         except (ConfigError, InstructionError, TrainingError, CheckpointError, EncoderError, ResumeError,
                 ValueError, OSError) as error:
-            self.get_logger().error(f"training failed: {error}")
+            self.get_logger().error(f"training failed: {clip(str(error))}")
             self.exit_code = EXIT_FAILED
         finally:
             self._done.set()

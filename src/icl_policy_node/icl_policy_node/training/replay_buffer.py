@@ -29,6 +29,11 @@ class Batch:
 class ReplayBuffer:
     """Fixed-capacity FIFO of transitions; once full, the oldest are overwritten."""
 
+    @staticmethod
+    def bytes_for(capacity: int, feature_dim: int, max_tokens: int) -> int:
+        """The memory a buffer of these sizes preallocates."""
+        return capacity * (2 * feature_dim * 4 + max_tokens * 8 + 8 + 4 + 4)
+
     def __init__(self, capacity: int, feature_dim: int, max_tokens: int, seed: int = 0) -> None:
         if capacity < 1 or feature_dim < 1 or max_tokens < 1:
             raise ValueError("capacity, feature_dim and max_tokens must be >= 1, "

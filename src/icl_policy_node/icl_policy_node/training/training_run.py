@@ -32,6 +32,7 @@ from icl_policy_node.training.curriculum import heldout_pairs, training_layouts,
 from icl_policy_node.core.encoders import FrozenEncoder, build_encoder, load_encoder
 from icl_policy_node.training.pretrain import PretrainResult, pretrain_sim_encoder, save_encoder
 from icl_policy_node.training.backend import EnvBackend
+from icl_policy_node.training.replay_buffer import ReplayBuffer
 from icl_policy_node.training.trainer import CurriculumTrainer, ProgressCallback
 from icl_sim_node.core.env import ENV_ID
 from icl_sim_node.core.layouts import get_layout
@@ -166,8 +167,35 @@ def check_config(config: TrainConfig) -> tuple[TrainConfig, Plan]:
     named = {name for variant in plans for subtask in variant.subtasks for name in subtask.names}
     for layout in training_layouts(config):
         _check_layout(layout, named, config)
+    _check_sizes(config, plans)
     _check_runs_dir(Path(config.run.runs_dir))
     return config, plan
+
+
+#: Largest config.json a resumed run reads (a real one is about 3 KB).
+MAX_CONFIG_BYTES = 1 << 20
+#: Largest replay buffer a run may preallocate (the machine has 24 GiB for everything).
+MAX_REPLAY_BYTES = 8 << 30
+
+
+def _check_sizes(config: TrainConfig, plans: tuple[Plan, ...]) -> None:
+    """A :class:`ConfigError` for a network or replay buffer that would not fit the machine, before
+    anything is allocated."""
+    from icl_policy_node.core.encoders import ENCODER_FEATURES
+    from icl_policy_node.core.feature_history import stacked_dim
+    from icl_policy_node.core.model import ModelSizeError, check_model_size
+
+    image = stacked_dim(ENCODER_FEATURES[config.encoder.name], config.model.history_frames)
+    words = {word for plan in plans for word in plan.model_text.split()}
+    try:  # the vocabulary is the run's words and a few specials: an upper bound of its size
+        check_model_size(image, len(words) + 16, 50, max(plan.n_actions for plan in plans), config.model.lstm_hidden,
+                         config.model.hidden_sizes)
+    except ModelSizeError as error:
+        raise ConfigError(str(error)) from None
+    replay = ReplayBuffer.bytes_for(config.dqn.replay_capacity, image, config.model.max_tokens)
+    if replay > MAX_REPLAY_BYTES:
+        raise ConfigError(f"dqn.replay_capacity {config.dqn.replay_capacity} of {image} image features would take "
+                          f"{replay / 2**30:.1f} GiB; at most {MAX_REPLAY_BYTES / 2**30:.0f} GiB")
 
 
 def _check_runs_dir(runs_dir: Path) -> None:
@@ -220,8 +248,13 @@ def saved_config(run_dir: Path) -> TrainConfig:
     """The config a run folder was started with."""
     path = run_dir / CONFIG_FILE
     if not path.is_file():
-        raise ResumeError(f"{str(run_dir)!r} is not a run folder (no {CONFIG_FILE})")
-    return TrainConfig.from_dict(json.loads(path.read_text()))
+        raise ResumeError(f"{str(run_dir)!r:.200} is not a run folder (no {CONFIG_FILE})")
+    try:
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ValueError(f"larger than {MAX_CONFIG_BYTES} bytes")
+        return TrainConfig.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (ValueError, RecursionError, OSError) as error:  # not JSON, too deep, a wrong type or value
+        raise ResumeError(f"{str(path)!r:.200} is not a config this trainer can resume: {str(error):.300}") from None
 
 
 def check_same_config(run_dir: Path, asked: dict[str, Any]) -> TrainConfig:
