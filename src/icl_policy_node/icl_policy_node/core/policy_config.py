@@ -36,7 +36,7 @@ class PolicyNodeConfig:
         "is in force must fit that plan and the loaded model", low=-MAX_SUBTASKS, high=MAX_SUBTASKS - 1,
         live="with the next plan on stages_topic")
     max_steps: int = parameter(
-        200, "actions per episode before the policy stops", low=1,
+        200, "actions per episode before the policy stops", low=1, high=100_000,
         live="at once: the running episode stops once it has taken that many actions")
     image_topic: str = parameter(topics.CAMERA_TOPIC, "camera frames in (sensor_msgs/Image, rgb8)")
     stages_topic: str = parameter(topics.STAGES_TOPIC, "plans in (std_msgs/String, plan JSON, latched)")
@@ -44,10 +44,11 @@ class PolicyNodeConfig:
     cmd_vel_topic: str = parameter(topics.CMD_VEL_TOPIC, "motion commands out (geometry_msgs/Twist)")
     status_topic: str = parameter(topics.POLICY_STATUS_TOPIC, "one JSON status per decision out (latched)")
     gripper_service: str = parameter(topics.GRIPPER_SERVICE, "the sim's gripper service (std_srvs/SetBool)")
-    reload_period: float = parameter(1.0, "seconds between looks at the checkpoint file's mtime", above=0.0)
+    reload_period: float = parameter(1.0, "seconds between looks at the checkpoint file's mtime", above=0.0,
+                                     high=3600.0)
     answer_timeout: float = parameter(
         5.0, "seconds to wait for the sim's answer to an action before acting on the next frame", above=0.0,
-        live="at once")
+        high=3600.0, live="at once")
     torch_threads: int = parameter(
         1, "intra-op threads of the MDQN (more only slow one frame down on a busy CPU)", low=1,
         high=MAX_TORCH_THREADS)
