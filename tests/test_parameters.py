@@ -288,7 +288,7 @@ def test_the_policy_stage_and_max_steps_change_with_the_next_plan_and_at_once(ro
         assert all(d.description for d in policy.describe_parameters(names))
         assert not set_parameter(policy, "max_steps", 0).successful
         assert set_parameter(policy, "answer_timeout", 0.0).reason == "answer_timeout must be > 0, got 0.0"
-        assert not set_parameter(policy, "max_steps", 10**9).successful  # bounded: 1 to 100 000
+        assert not set_parameter(policy, "max_steps", 10**9).successful  # bounded: 1 to 1 000 000
         assert not set_parameter(policy, "answer_timeout", float("inf")).successful  # at most an hour
         assert not set_parameter(policy, "answer_timeout", 1e300).successful
         assert set_parameter(policy, "checkpoint", "/tmp/x.pt").reason == (

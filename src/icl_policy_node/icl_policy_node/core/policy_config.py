@@ -36,7 +36,7 @@ class PolicyNodeConfig:
         "is in force must fit that plan and the loaded model", low=-MAX_SUBTASKS, high=MAX_SUBTASKS - 1,
         live="with the next plan on stages_topic")
     max_steps: int = parameter(
-        200, "actions per episode before the policy stops", low=1, high=100_000,
+        200, "actions per episode before the policy stops", low=1, high=1_000_000,
         live="at once: the running episode stops once it has taken that many actions")
     image_topic: str = parameter(topics.CAMERA_TOPIC, "camera frames in (sensor_msgs/Image, rgb8)")
     stages_topic: str = parameter(topics.STAGES_TOPIC, "plans in (std_msgs/String, plan JSON, latched)")
