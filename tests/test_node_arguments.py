@@ -26,9 +26,11 @@ BAD_TYPES = [
     ("policy_node", "max_steps:=abc", "'max_steps' to 'abc' of type 'STRING', expecting type 'INTEGER'"),
     ("policy_node", "stage:=1.5", "'stage' to '1.5' of type 'DOUBLE', expecting type 'INTEGER'"),
     ("policy_node", "loop_guard:=sometimes", "'loop_guard' to 'sometimes' of type 'STRING', expecting type 'BOOL'"),
-    ("trainer", "rehearsal_fraction:=some", "'rehearsal_fraction' to 'some' of type 'STRING', expecting type 'DOUBLE'"),
-    ("trainer", "stage_episodes:=abc", "'stage_episodes' to 'abc' of type 'STRING', expecting type 'INTEGER'"),
-    ("trainer", "objects:=5", "'objects' to '5' of type 'INTEGER', expecting type 'STRING_ARRAY'"),
+    ("trainer", "exploration.guide_fraction:=some",
+     "'exploration.guide_fraction' to 'some' of type 'STRING', expecting type 'DOUBLE'"),
+    ("trainer", "curriculum.stage_episodes:=abc",
+     "'curriculum.stage_episodes' to 'abc' of type 'STRING', expecting type 'INTEGER'"),
+    ("trainer", "task.objects:=5", "'task.objects' to '5' of type 'INTEGER', expecting type 'STRING_ARRAY'"),
 ]
 
 
@@ -66,3 +68,11 @@ def test_the_policy_node_executable_reports_a_bad_parameter_without_a_traceback(
                             env=ros_environment(ros_domain), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr and "policy_node: Trying to set parameter 'max_steps'" in result.stderr
+
+
+@pytest.mark.parametrize("parameter", ["stage_episodes:=50", "curriculum.stage_episode:=50"])
+def test_the_trainer_refuses_a_parameter_it_does_not_have_instead_of_training_the_defaults(
+        parameter: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert _main("trainer")(["--ros-args", "--log-level", "fatal", "-p", parameter]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [err.strip()] and f"unknown parameter(s) '{parameter.split(':=')[0]}'" in err, err

@@ -242,6 +242,17 @@ def _descriptor(parameter: ConfigParameter) -> ParameterDescriptor:
     return descriptor
 
 
+def refuse_undeclared_parameters(node: Node) -> None:
+    """A ValueError naming the ``-p NAME:=VALUE`` overrides this node declared no parameter for (a
+    misspelt or renamed parameter would otherwise be ignored without a word); call it once every
+    config of the node is declared."""
+    unknown = sorted(name for name in node._parameter_overrides  # rclpy keeps the command line's -p here
+                     if not node.has_parameter(name) and not name.startswith("qos_overrides."))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {', '.join(map(repr, unknown[:5]))[:300]}; "
+                         f"`ros2 param list` or --help names this node's parameters")
+
+
 def declare_config(node: Node, config_class: type[ConfigT],
                    on_change: Callable[[ConfigT], None] | None = None) -> ConfigT:
     """Declare one parameter per field of ``config_class`` and return the config they give.

@@ -28,7 +28,7 @@ from icl_common.core import topics
 from icl_common.core.log_text import clip
 from icl_common.core.parameters import parameter
 from icl_instruction_node.core.plan import InstructionError, Plan
-from icl_common.ros.nodes import LATCHED_QOS, declare_config, run_node
+from icl_common.ros.nodes import LATCHED_QOS, declare_config, refuse_undeclared_parameters, run_node
 
 from icl_policy_node.core.checkpoint import CheckpointError
 from icl_policy_node.core.train_config import ConfigError, TrainConfig
@@ -98,6 +98,7 @@ class TrainerNode(Node):
         super().__init__("icl_trainer")
         self.config = declare_config(self, TrainerNodeConfig)
         self.train_config = declare_config(self, TrainConfig)
+        refuse_undeclared_parameters(self)  # a flat (old) or misspelt name would train the defaults
         self._log_handler = RosLogHandler(self)  # the training loop logs with Python logging
         logging.getLogger(TRAINING_LOGGER).addHandler(self._log_handler)
         logging.getLogger(TRAINING_LOGGER).setLevel(logging.INFO)
