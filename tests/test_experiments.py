@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from icl_policy_node.experiments import cli as experiments, results_doc, suites
+from icl_policy_node.experiments import campaign, cli as experiments, results_doc, suites
 from icl_policy_node.training.metrics import read_metrics
 from icl_policy_node.training.stats import wilson_interval
 from icl_policy_node.experiments.runner import EvalSpec, LocalExecutor, RunSpec
@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 def fixed_version() -> Any:
     """One code version for the whole module (other edits to the tree must not move its folders)."""
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(suites, "code_version", lambda: "test-version")
+        patch.setattr(campaign, "code_version", lambda: "test-version")
         yield
 
 
@@ -127,13 +127,13 @@ def test_sensitivity_variants_change_what_they_claim_and_not_the_evaluation(tmp_
         for value, name in entries:
             run = summary["runs"][f"{name}__s1"]
             config = json.loads((Path(run["run_dir"]) / "config.json").read_text())  # what the run trained with
-            read_back = {"maxtime": config["maxtime"], "epsilon": config["epsilon_restart"],
+            read_back = {"maxtime": config["task"]["maxtime"], "epsilon": config["exploration"]["epsilon_restart"],
                          "reward scaling": config["reward"]["scaling"]}[panel]
             assert read_back == value, (panel, value, name)
-            assert config["epsilon_start"] == 0.9  # stage 1 the same in every variant
+            assert config["exploration"]["epsilon_start"] == 0.9  # stage 1 the same in every variant
             evaluation = json.loads((Path(run["run_dir"]) / "evals" / "final.json").read_text())
             assert evaluation["eval_maxtime"] == base_maxtime  # the evaluation's limit stays fixed
-            assert max(r["length"] for r in read_metrics(Path(run["run_dir"]) / "metrics.csv")) <= config["maxtime"]
+            assert max(r["length"] for r in read_metrics(Path(run["run_dir"]) / "metrics.csv")) <= config["task"]["maxtime"]
 
 
 def test_the_ray_path_on_a_local_instance(tmp_path: Path) -> None:
@@ -158,9 +158,10 @@ def test_baseline_runs_without_curriculum_get_the_episodes_icl_played(tmp_path: 
         played = sum(stage["episodes"] for stage in icl_stages[:k])  # training and check episodes
         scratch = summary["runs"][f"scratch-stage{k}__s1"]
         config = json.loads((Path(scratch["run_dir"]) / "config.json").read_text())
-        assert not config["curriculum"] and len(scratch["totals"]["stages"]) == 1
-        assert played <= config["stage_episodes"] * k < played + k  # its budget: stage_episodes x stages
-        assert scratch["totals"]["episodes"] <= config["stage_episodes"] * k
+        budget = config["curriculum"]["stage_episodes"]
+        assert not config["curriculum"]["enabled"] and len(scratch["totals"]["stages"]) == 1
+        assert played <= budget * k < played + k  # its budget: stage_episodes x stages
+        assert scratch["totals"]["episodes"] <= budget * k
         assert summary["results"][f"stage{k}"]["played"]["icl"] == [played]
 
 
@@ -172,11 +173,11 @@ def test_the_table1_suite_trains_every_table1_instruction_on_its_own_object_in_a
     for budget in ("quick", "standard"):
         base = suites.base_config(suite, suites.BUDGETS[budget])
         specs = suite.plan(base).specs
-        assert [spec.changes["instruction"] for spec in specs] == list(TABLE_I)
+        assert [spec.changes["task.instruction"] for spec in specs] == list(TABLE_I)
         for spec in specs:
             config = base.replace(**spec.changes)
             assert config.task.objects == () and config.task.layout == "kitchen"
-            assert check_config(config)[1] == parse_instruction(spec.changes["instruction"])  # the kitchen has every object
+            assert check_config(config)[1] == parse_instruction(spec.changes["task.instruction"])  # the kitchen has every object
 
 
 def test_the_peer_trains_sb3_for_our_env_steps_and_is_evaluated_at_equal_wall_time_and_steps(

@@ -123,7 +123,7 @@ def _layout(value: str) -> None:
     from icl_sim_node.core.layouts import get_layout
 
     get_layout(value)
-    assert SimNodeConfig(layout=value).layout == TrainConfig().replace(**{"task.layout": value}).layout == value
+    assert SimNodeConfig(layout=value).layout == TrainConfig().replace(**{"task.layout": value}).task.layout == value
 
 
 def _discovery_range(value: str) -> None:

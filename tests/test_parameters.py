@@ -74,7 +74,7 @@ def test_bounds_are_checked_once_from_the_metadata_by_each_config() -> None:
         with pytest.raises(ValueError, match=message):
             check_bounds(Bounded(**changes))
     check_bounds(Bounded())
-    with pytest.raises(ValueError, match="max_steps must be >= 1, got 0"):
+    with pytest.raises(ValueError, match=r"max_steps must be in \[1, 1e\+06\], got 0"):
         PolicyNodeConfig(max_steps=0)
     with pytest.raises(ValueError, match=re.escape("task_stage must be in [-1, 15], got -9")):
         SimNodeConfig(task_stage=-9)

@@ -169,7 +169,7 @@ def test_ros2_run_after_the_setup_lines_answers_an_instruction(workspace_shell: 
     answered = icl('icl instruct "find the bread, take it"', env=workspace_shell, timeout=60)
     assert answered.returncode == 0, answered.stderr
     assert Plan.from_json(answered.stdout) == parse_instruction("find the bread, take it")
-    pub = shlex.split(shown("""ros2 topic pub --once /instruction std_msgs/msg/String "{data: 'find the bread'}\""""))
+    pub = shlex.split(shown("""ros2 topic pub --once -w 1 --keep-alive 2 /instruction std_msgs/msg/String "{data: 'find the bread'}\""""))
     published = subprocess.run([str(VENV_BIN / "ros2"), *pub[1:]], env=workspace_shell, capture_output=True, text=True,
                                timeout=60)
     assert published.returncode == 0, published.stdout + published.stderr

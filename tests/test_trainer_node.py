@@ -107,8 +107,9 @@ def test_trainer_waits_for_a_dead_sim_then_goes_on_and_never_leaves_a_broken_che
                                                                                          tmp_path):
     progress = collect(ros_client, String, topics.TRAINING_PROGRESS_TOPIC)
     run = tmp_path / "run"
-    args = trainer_args(run, backend="ros", instruction="find the bread", stage_episodes=40, checkpoint_every=1,
-                        answer_timeout=1.0, retry_period=0.5)
+    args = trainer_args(run, backend="ros", answer_timeout=1.0, retry_period=0.5,
+                        **{"task.instruction": "find the bread", "curriculum.stage_episodes": 40,
+                           "run.checkpoint_every": 1})
     with NodeProcess("trainer", ros_domain, args) as trainer:
         with NodeProcess("sim_node", ros_domain, ros_args(stages_topic=topics.TRAINING_TASK_TOPIC)) as sim:
             ros_client.spin_until(lambda: any("episode" in d for d in progress_of(progress)), 120,
@@ -136,7 +137,7 @@ def test_bad_backend_parameter_exits_with_status_2_naming_it(ros_domain):
 @pytest.mark.slow
 def test_sigint_stops_training_at_the_next_episode_with_status_130(ros_domain, ros_client, tmp_path):
     progress = collect(ros_client, String, topics.TRAINING_PROGRESS_TOPIC)
-    args = trainer_args(tmp_path / "run", instruction="find the bread", stage_episodes=100_000)
+    args = trainer_args(tmp_path / "run", **{"task.instruction": "find the bread", "curriculum.stage_episodes": 100_000})
     with NodeProcess("trainer", ros_domain, args) as trainer:
         ros_client.spin_until(lambda: any("episode" in d for d in progress_of(progress)), 120, "training to run")
         assert trainer.stop(signal.SIGINT, timeout=30) == 130, trainer.log()[-2000:]

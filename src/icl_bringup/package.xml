@@ -22,7 +22,7 @@
   <exec_depend>ros2launch</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- no rosdep key (rosdistro rosdep/python.yaml has none): mcap (the recorder's file format), rosbags (replay's QoS types); pip install -r requirements.txt -->
+  <!-- no rosdep key (rosdistro rosdep/python.yaml has none): mcap (the recorder's file format), lz4 and zstandard (its chunk compressions, read with bounded sizes), rosbags (replay's QoS types); pip install -r requirements.txt -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -243,8 +243,9 @@ def build_q_network(feature_dim: int, embedding_matrix: np.ndarray, n_actions: i
                     lstm_hidden: int = 64, hidden_sizes: Sequence[int] = (640, 512, 256)) -> MultimodalQNetwork:
     """The one factory for online and target networks (same architecture, fresh weights); one larger
     than :data:`MAX_WEIGHTS` is a :class:`ModelSizeError`, before anything is allocated."""
-    check_model_size(feature_dim, embedding_matrix.shape[0], embedding_matrix.shape[1], n_actions, lstm_hidden,
-                     hidden_sizes)
+    if embedding_matrix.ndim == 2:  # a bad shape is the network's own clear error
+        check_model_size(feature_dim, embedding_matrix.shape[0], embedding_matrix.shape[1], n_actions, lstm_hidden,
+                         hidden_sizes)
     return MultimodalQNetwork(feature_dim, embedding_matrix, n_actions, lstm_hidden, tuple(hidden_sizes))
 
 
