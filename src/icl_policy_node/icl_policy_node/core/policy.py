@@ -90,28 +90,33 @@ class Policy:
         per text (the newest :data:`TEXT_CACHE_SIZE`)."""
         return self.text_encodings.rows(self.tokens(plan))
 
+    def allowed_actions(self, plan: Plan) -> np.ndarray:
+        """Bool over the first ``plan.n_actions`` actions of the head: the plan's :attr:`~Plan.action_ids`;
+        a plan that needs more actions than the head has is a ``ValueError`` saying so."""
+        _check_plan(plan)
+        if plan.n_actions > self.n_actions:
+            raise ValueError(f"the plan needs {plan.n_actions} actions but this model was trained with "
+                             f"{self.n_actions}; it can follow stages of up to {self.n_actions} actions")
+        allowed = np.zeros(plan.n_actions, dtype=bool)
+        allowed[list(plan.action_ids)] = True
+        return allowed
+
     @torch.inference_mode()
     def act_features(self, features: np.ndarray, plan: Plan, guard: LoopGuard | None = None) -> tuple[int, list[float]]:
         """Greedy action (among the plan's :attr:`~Plan.action_ids`; with a ``guard``, its choice on
         these features) and the Q-values of the plan's head from the model's image input for
         ``plan``: frozen features (feature_dim,), or their stack over :attr:`history_frames` frames."""
-        _check_plan(plan)
-        allowed = plan.n_actions
-        if allowed > self.n_actions:
-            raise ValueError(f"the plan needs {allowed} actions but this model was trained with {self.n_actions}; "
-                             f"it can follow stages of up to {self.n_actions} actions")
+        allowed = self.allowed_actions(plan)
         features = np.asarray(features, dtype=np.float32)
         if features.shape != (self.input_dim,):
             raise ValueError(f"the model's image input is ({self.input_dim},) ({self.history_frames} frame(s) of "
                              f"{self.encoder.feature_dim} features), got shape {features.shape}")
         image = torch.from_numpy(features[None]).to(self.device)
-        q = self.network.q_from_text(image, self.text_features(plan))[0, :allowed].cpu()
+        q = self.network.q_from_text(image, self.text_features(plan))[0, :len(allowed)].cpu()
         ids, values = list(plan.action_ids), [float(v) for v in q]
         if guard is not None:  # it keys on the view: the newest frame of a history stack
             return guard.choose(newest_frame(features, self.encoder.feature_dim), values, ids), values
-        allowed_mask = np.zeros(len(values), dtype=bool)
-        allowed_mask[ids] = True
-        return int(masked_argmax(q.numpy(), allowed_mask)), values
+        return int(masked_argmax(q.numpy(), allowed)), values
 
     @torch.inference_mode()
     def encode(self, image: np.ndarray) -> np.ndarray:

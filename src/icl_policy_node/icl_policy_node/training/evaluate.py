@@ -232,12 +232,10 @@ class PolicyActor:
     """A greedy :class:`Policy` acting on one plan (its actions allowed) as a rollout's actor."""
 
     def __init__(self, policy: Policy, plan: Plan) -> None:
-        if plan.n_actions > policy.n_actions:
-            raise ValueError(f"the plan needs {plan.n_actions} actions but this model was trained with "
-                             f"{policy.n_actions}; it can follow stages of up to {policy.n_actions} actions")
         self.policy = policy
         self.allowed = np.zeros(policy.n_actions, dtype=bool)
-        self.allowed[list(plan.action_ids)] = True
+        plan_actions = policy.allowed_actions(plan)
+        self.allowed[:len(plan_actions)] = plan_actions
 
     @torch.inference_mode()
     def q_values(self, features: np.ndarray, tokens: np.ndarray) -> np.ndarray:
