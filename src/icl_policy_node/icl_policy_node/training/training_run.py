@@ -175,7 +175,7 @@ def check_config(config: TrainConfig) -> tuple[TrainConfig, Plan]:
 #: Largest config.json a resumed run reads (a real one is about 3 KB).
 MAX_CONFIG_BYTES = 1 << 20
 #: Largest replay buffer a run may preallocate (the machine has 24 GiB for everything).
-MAX_REPLAY_BYTES = 8 << 30
+MAX_REPLAY_BUFFER_BYTES = 8 << 30
 
 
 def _check_sizes(config: TrainConfig, plans: tuple[Plan, ...]) -> None:
@@ -193,9 +193,9 @@ def _check_sizes(config: TrainConfig, plans: tuple[Plan, ...]) -> None:
     except ModelSizeError as error:
         raise ConfigError(str(error)) from None
     replay = ReplayBuffer.bytes_for(config.dqn.replay_capacity, image, config.model.max_tokens)
-    if replay > MAX_REPLAY_BYTES:
+    if replay > MAX_REPLAY_BUFFER_BYTES:
         raise ConfigError(f"dqn.replay_capacity {config.dqn.replay_capacity} of {image} image features would take "
-                          f"{replay / 2**30:.1f} GiB; at most {MAX_REPLAY_BYTES / 2**30:.0f} GiB")
+                          f"{replay / 2**30:.1f} GiB; at most {MAX_REPLAY_BUFFER_BYTES / 2**30:.0f} GiB")
 
 
 def _check_runs_dir(runs_dir: Path) -> None:
