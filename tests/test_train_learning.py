@@ -55,6 +55,7 @@ def test_the_default_preset_learns_beyond_a_random_policy(tmp_path: Path) -> Non
     baseline = random_success(config, encoder_path)
     assert report.stage == 1 and report.stage_text == INSTRUCTION
     assert baseline < 0.45
-    # seeds 1, 2, 3 reached 0.90, 0.65, 0.77 on these 60 held-out episodes, against 0.21 for random
+    # seeds 1, 2, 3 reached 0.90 [0.80, 0.95], 0.65 [0.52, 0.76], 0.77 [0.65, 0.86] (Wilson 95 %) on
+    # these 60 held-out episodes, against 0.21 for random
     # actions (100 episodes): the margin is what all three cleared
     assert report.success_rate >= baseline + 0.3, (report.success_rate, baseline)
